@@ -30,10 +30,12 @@ against ``map_frames`` on the memmap; and the file job (EXR in, EXR out)
 through ``run_file_job`` against ``FileJob.run``.  Overhead per frame =
 (Dask wall - local wall) / frames.
 
-One traced ``map_frames`` run reads the OpenCL event timestamps: the
-device's idle time between frames, how much of its span the kernels fill,
-and for how many frames the next frame was already enqueued while this one's
-kernels ran -- the overlap of the host's work with the device's.  Results are
+One traced ``map_frames`` run reads the OpenCL event timestamps: the kernel
+queue's idle time between frames, how much of the device's span the kernels
+fill, how much of the copies (on their own upload and download queues) ran
+while kernels ran, and for how many frames the next frame was already
+enqueued while this one's kernels ran -- the overlap of the host's work with
+the device's.  Results are
 checked bit for bit against the public function before the timed runs (which
 only count frames).  Timings are never asserted.
 """
@@ -98,8 +100,17 @@ def timed(function) -> float:
     return time.perf_counter() - start
 
 
+def _overlap_ms(intervals: np.ndarray, busy: np.ndarray) -> float:
+    """Total time (ms) of ``intervals`` ((n, 2) start, end) spent inside the union of the sorted, disjoint ``busy``."""
+    total = 0.0
+    for a, b in intervals:
+        total += float(np.clip(np.minimum(busy[:, 1], b) - np.maximum(busy[:, 0], a), 0.0, None).sum())
+    return total
+
+
 def overlap_figures(rt, method: str, frames, camera, params) -> dict:
-    """Event timestamps of a traced map_frames run: idle gaps, kernel share of the span, enqueue-ahead share."""
+    """Event timestamps of a traced map_frames run: the kernel queue's idle gaps and share of the span, how much
+    of the copies ran while kernels ran, and for how many frames the next one was enqueued ahead."""
     plan = dataset._plan(method, params)
     engine = dataset._Engine(dataset._frame_items(frames, camera), plan, [rt], trace=[])
     rows = []
@@ -111,9 +122,12 @@ def overlap_figures(rt, method: str, frames, camera, params) -> dict:
     upload, normals, passes, download = (t[:, 2] - t[:, 1]), (t[:, 4] - t[:, 3]), (t[:, 6] - t[:, 5]), \
         (t[:, 8] - t[:, 7])
     kernels = normals + passes
-    span = t[-1, 8] - t[0, 1]
-    idle = (t[1:, 1] - t[:-1, 8])  # frame k's download end -> frame k + 1's upload start
-    inside = (t[:, 3] - t[:, 2]) + (t[:, 5] - t[:, 4]) + (t[:, 7] - t[:, 6])
+    span = t[:, 8].max() - t[:, 1].min()
+    busy = np.concatenate([t[:, 3:5], t[:, 5:7]])
+    busy = busy[np.argsort(busy[:, 0])]
+    copies = np.concatenate([t[:, 1:3], t[:, 7:9]])
+    idle = t[1:, 3] - t[:-1, 6]  # the kernel queue: frame k's last pass -> frame k + 1's normals pass
+    inside = t[:, 5] - t[:, 4]  # ... and between a frame's normals pass and its first pass
     ahead = t[1:, 0] < t[:-1, 6]  # frame k + 1's upload enqueued before frame k's passes ended
     return {
         "frames": len(rows), "kernel_ms_median": float(np.median(kernels)),
@@ -121,6 +135,7 @@ def overlap_figures(rt, method: str, frames, camera, params) -> dict:
         "device_span_ms_per_frame": float(span / len(rows)),
         "kernels_share_of_device_span": float(kernels.sum() / span),
         "copies_share_of_device_span": float((upload.sum() + download.sum()) / span),
+        "copies_share_during_kernels": float(_overlap_ms(copies, busy) / max(upload.sum() + download.sum(), 1e-12)),
         "idle_between_frames_ms_median": float(np.median(idle)), "idle_between_frames_ms_max": float(idle.max()),
         "idle_inside_frame_ms_median": float(np.median(inside)),
         "next_frame_enqueued_while_kernels_ran": float(ahead.mean()),
@@ -354,7 +369,8 @@ def print_report(report: dict) -> None:
     print(f"\nevents of one traced map_frames run of {o['frames']} frames: kernels fill "
           f"{100 * o['kernels_share_of_device_span']:.1f} % of the device's span ({o['device_span_ms_per_frame']:.1f} "
           f"ms/frame; kernels {o['kernel_ms_median']:.1f} ms, upload {o['upload_ms_median']:.2f} ms, download "
-          f"{o['download_ms_median']:.2f} ms: copies {100 * o['copies_share_of_device_span']:.1f} %); device idle "
+          f"{o['download_ms_median']:.2f} ms: copies {100 * o['copies_share_of_device_span']:.1f} %, of which "
+          f"{100 * o['copies_share_during_kernels']:.0f} % ran while kernels ran); kernels idle "
           f"between frames {o['idle_between_frames_ms_median']:.3f} ms median (max "
           f"{o['idle_between_frames_ms_max']:.2f}), inside a frame {o['idle_inside_frame_ms_median']:.3f} ms; "
           f"frame k + 1 was enqueued while frame k's kernels ran for "

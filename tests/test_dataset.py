@@ -159,9 +159,15 @@ def test_double_buffering_submits_the_next_frame_before_waiting_for_one(frames, 
         # ... unless the consumer was a whole window behind (it never is by much: it only collects here)
         assert order.index(("submit", k + 1)) < finish or order[finish - 1] == ("full", -1), k
     assert order.count(("full", -1)) < len(frames) // 2
-    # The events the engine kept: one in-order queue runs upload, normals, passes, download of a frame, then
-    # the next frame's upload.
-    for a, b in zip(results, results[1:]):
+    # The events the engine kept: uploads, kernels and downloads go to three queues of the device thread (so
+    # that a GPU's copy engines overlap the kernels), ordered by events within a frame ...
+    for r in results:
+        queues = [r.events[what].command_queue for what in ("upload", "download")]
+        kernels = r.events["passes"][0].command_queue
+        assert len({q.int_ptr for q in queues + [kernels]}) == 3
+        assert all(e.command_queue == kernels for e in r.events["normals"] + r.events["passes"])
+    # ... and a slot's buffers are refilled only once the frame that used them last has run.
+    for a, b in zip(results, results[dataset.SLOTS:]):
         assert a.events["download"].profile.end <= b.events["upload"].profile.start
     for r in results:
         assert r.events["upload"].profile.end <= r.events["normals"][0].profile.start

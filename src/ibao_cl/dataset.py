@@ -309,18 +309,22 @@ class _InFlight:
 
 
 def _upload(depth, camera: Camera, rt: Runtime, tag: str):
-    """:func:`ibao_cl.frame.upload_frame`'s steps, returning the depth copy's event as well: ``(frame, event)``.
+    """:func:`ibao_cl.frame.upload_frame`'s steps, with the depth copy on the upload queue: ``(frame, event)``.
 
-    pyopencl waits for a non-blocking copy's event when the event is
-    dropped, in its destructor and with the GIL held; upload_frame drops it,
-    and on an in-order queue the copy of frame k + 1 completes only after
-    frame k's kernels -- so every other thread of the process (the consumer,
-    the other devices' threads) would stand still for a frame's kernels.
-    Kept with the frame, the event is complete by the time it is dropped.
+    The copy goes to ``rt.copy_queue("upload")``, so that on a GPU it
+    overlaps the previous frame's kernels; the frame's normals pass waits for
+    it.  The slot's buffers are free: the frame that used them last has been
+    downloaded (:meth:`_Worker._loop`).  The copy's event is returned to be
+    kept with the frame: pyopencl waits for a non-blocking copy's event when
+    the event is dropped, in its destructor and with the GIL held, which
+    would stall every other thread of the process (the consumer, the other
+    devices' threads).
     """
     depth, _ = check_inputs(depth, camera, None)
     shape = rt.launch_shape(camera.width, camera.height)
-    depth_buffer, copied = rt.upload_image(f"{tag}:depth", depth, shape)
+    uploads = rt.copy_queue("upload")
+    depth_buffer, copied = rt.upload_image(f"{tag}:depth", depth, shape, queue=uploads)
+    uploads.flush()
     normals = rt.buffer(f"{tag}:normals", shape.padded_pixels * 4)
     frame = DeviceFrame(rt, camera, shape, depth_buffer, normals, [copied])
     frame.events = [enqueue_normals(frame, None, tag=tag)]
@@ -328,16 +332,14 @@ def _upload(depth, camera: Camera, rt: Runtime, tag: str):
 
 
 def _enqueue_download(rt: Runtime, buffer, shape, wait_for):
-    """Non-blocking copy of the ``(H, W)`` part of a pitched float32 device image; ``(array, event)``."""
-    import pyopencl as cl
+    """The frame's AO copied back on the download queue once ``wait_for`` (its last pass) is done: ``(array, event)``.
 
-    out = np.empty((shape.height, shape.width), dtype=np.float32)
-    item = out.itemsize
-    event = cl.enqueue_copy(
-        rt.queue, out, buffer, buffer_origin=(0, 0), host_origin=(0, 0),
-        region=(shape.width * item, shape.height), buffer_pitches=(shape.pitch * item,),
-        host_pitches=(shape.width * item,), wait_for=wait_for, is_blocking=False,
-    )
+    On a GPU it overlaps the next frame's kernels (:func:`_upload`).
+    """
+    rt.queue.flush()  # the passes must be on their way before another queue waits for them
+    downloads = rt.copy_queue("download")
+    out, event = rt.enqueue_download_image(buffer, shape, wait_for=wait_for, queue=downloads)
+    downloads.flush()
     return out, event
 
 
@@ -613,7 +615,6 @@ class _Worker:
             out = rt.buffer(f"{tag}:out", frame.shape.padded_pixels * 4)
             passes = plan.method.pipeline(frame, dict(plan.keywords), out)()
             ao, done = _enqueue_download(rt, out, frame.shape, passes[-1:])
-            rt.queue.flush()
             events = {"upload": copied, "normals": frame.events, "passes": passes, "download": done} \
                 if engine.trace is not None else {}
             return _InFlight(item, ao=ao, done=done, keep=(frame, out, depth, copied), events=events)

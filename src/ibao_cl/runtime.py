@@ -200,6 +200,7 @@ class _ThreadState(threading.local):
 
     def __init__(self) -> None:
         self.queue = None
+        self.copy_queues: dict[str, object] = {}
         self.kernels: dict[tuple, object] = {}
         self.buffers: dict[str, object] = {}
 
@@ -237,6 +238,24 @@ class Runtime:
             cl = _cl()
             state.queue = cl.CommandQueue(self.context, properties=cl.command_queue_properties.PROFILING_ENABLE)
         return state.queue
+
+    def copy_queue(self, role: str):
+        """This thread's in-order profiling queue named ``role`` ("upload", "download"), beside :attr:`queue`.
+
+        A GPU runs copy engines beside its compute units: the next frame's
+        upload on one such queue and the previous frame's download on another
+        overlap the kernels on :attr:`queue` (the caller orders them with
+        events; one in-order queue for both directions would hold each upload
+        behind the download before it, and so behind that frame's kernels).
+        A CPU device runs the copies on the cores that run the kernels, where
+        they change nothing measurable (README, "Datasets").
+        """
+        state = self._thread
+        if role not in state.copy_queues:
+            cl = _cl()
+            state.copy_queues[role] = cl.CommandQueue(self.context,
+                                                      properties=cl.command_queue_properties.PROFILING_ENABLE)
+        return state.copy_queues[role]
 
     def __repr__(self) -> str:
         return f"Runtime({self.info.label!r}, {self.info.type})"
@@ -368,15 +387,18 @@ class Runtime:
                 self._constants[key] = buf
             return buf
 
-    def upload_image(self, tag: str, image: np.ndarray, shape: LaunchShape):
-        """Copy an ``(H, W[, C])`` array into a pitched device image; returns ``(buffer, event)``."""
+    def upload_image(self, tag: str, image: np.ndarray, shape: LaunchShape, *, queue=None):
+        """Copy an ``(H, W[, C])`` array into a pitched device image; returns ``(buffer, event)``.
+
+        ``queue``: where the copy goes (default :attr:`queue`; e.g. a :meth:`copy_queue`).
+        """
         cl = _cl()
         image = np.ascontiguousarray(image)
         channels = 1 if image.ndim == 2 else image.shape[2]
         item = image.itemsize * channels
         buf = self.buffer(tag, shape.pitch * shape.rows * item)
         event = cl.enqueue_copy(
-            self.queue, buf, image, buffer_origin=(0, 0), host_origin=(0, 0),
+            queue or self.queue, buf, image, buffer_origin=(0, 0), host_origin=(0, 0),
             region=(shape.width * item, shape.height), buffer_pitches=(shape.pitch * item,),
             host_pitches=(shape.width * item,), is_blocking=False,
         )
@@ -384,15 +406,25 @@ class Runtime:
 
     def download_image(self, buffer, shape: LaunchShape, dtype=np.float32, wait_for=None) -> np.ndarray:
         """Blocking copy of the ``(H, W)`` part of a pitched device image."""
+        out, event = self.enqueue_download_image(buffer, shape, dtype, wait_for=wait_for)
+        event.wait()
+        return out
+
+    def enqueue_download_image(self, buffer, shape: LaunchShape, dtype=np.float32, *, wait_for=None, queue=None):
+        """Non-blocking copy of the ``(H, W)`` part of a pitched device image: ``(array, event)``.
+
+        The array is complete once the event is; keep the event until then
+        (pyopencl waits for a dropped copy's event, holding the GIL).
+        """
         cl = _cl()
         out = np.empty((shape.height, shape.width), dtype=dtype)
         item = out.itemsize
-        cl.enqueue_copy(
-            self.queue, out, buffer, buffer_origin=(0, 0), host_origin=(0, 0),
+        event = cl.enqueue_copy(
+            queue or self.queue, out, buffer, buffer_origin=(0, 0), host_origin=(0, 0),
             region=(shape.width * item, shape.height), buffer_pitches=(shape.pitch * item,),
-            host_pitches=(shape.width * item,), wait_for=wait_for, is_blocking=True,
+            host_pitches=(shape.width * item,), wait_for=wait_for, is_blocking=False,
         )
-        return out
+        return out, event
 
     def download(self, buffer, shape, dtype=np.float32, wait_for=None) -> np.ndarray:
         """Blocking copy of a whole device buffer into a new array."""
