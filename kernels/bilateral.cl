@@ -19,18 +19,24 @@
  * vector load -- 2 (2 RADIUS + 1)^2 loads per LANES pixels instead of as many
  * per-lane gathers per pixel.  Work-items at the left and right edges, and
  * every build with LANES = 1 (GPUs, traced builds), read per texel with
- * indices clamped into the image, as GPU code does.  Both read the same
- * values and weigh them with the same float32 operations in the same order,
- * so results are identical bit for bit (tests/test_twins.py); the trace
- * (LANES = 1) holds the per-texel fetches a GPU work-item issues.
+ * indices clamped into the image, as GPU code does; with LANES = 1 only the
+ * texels a pixel uses are loaded (a neighbour's AO and normal where it has a
+ * surface).  Both weigh the same values with the same float32 operations in
+ * the same order, so results are identical bit for bit (tests/test_twins.py);
+ * the trace (LANES = 1) holds the per-texel fetches a GPU work-item issues.
  *
  * Build-time constants: RADIUS, NORMAL_POWER (0 = depth only), the switches
- * of common.h.  With IBAO_TRACE, TRACE_STRIDE = 1 + (2 RADIUS + 1)^2 * 2
- * (+ the normals when NORMAL_POWER > 0).
+ * of common.h.  With IBAO_TRACE (common.h, "global loads and fetch tracing"),
+ * TRACE_STRIDE = OWN_READS + TAP_READS WINDOW^2: slot 0 the pixel's depth, 1 its
+ * normal (NORMAL_POWER > 0), then window texel t = (dy + RADIUS) WINDOW + dx + RADIUS
+ * at OWN_READS + TAP_READS t: its depth, its AO, its normal (NORMAL_POWER > 0).
  */
 #include "common.h"
 
 #define WINDOW (2 * RADIUS + 1)
+/* Trace slots of the pixel's own texels and of each window texel. */
+#define OWN_READS (NORMAL_POWER > 0 ? 2 : 1)
+#define TAP_READS (NORMAL_POWER > 0 ? 3 : 2)
 
 /* Weight of neighbour q before the normal term and the use mask: the spatial
  * Gaussian times Tukey's biweight of the relative depth step. */
@@ -68,16 +74,17 @@ __kernel void bilateral(__global const float *ao_in,  /* raw accessibility, `pit
                         const float depth_tolerance /* relative depth step that gets zero weight */
                         TRACE_ARG) {
     const Lanes l = lanes_of_work_item(width, height, pitch);
-    TRACE_BEGIN(width, height);
+    const int live = PIXEL_IN_IMAGE(width, height);
+    TRACE_BEGIN();
 
-    const vfloat d_raw = GATHER_F(depth, l.index);
-    TRACE_FETCH(1, BUF_DEPTH, l.j, l.i);
+    const vfloat d_raw = LOAD_F_IF(live, BUF_DEPTH, depth, l.index, l.j, l.i);
+    TRACE_FETCH_AT(0, live, BUF_DEPTH, l.j, l.i);
     const vint surf = HAS_SURFACE(d_raw);
     const vfloat d = v_select(surf, d_raw, (vfloat)1.0f);
     const vfloat inv_tolerance = 1.0f / (d * depth_tolerance);
 #if NORMAL_POWER > 0
-    const vec3 n_p = oct_decode(GATHER_U(normals, l.index));
-    TRACE_FETCH(surf, BUF_NORMALS, l.j, l.i);
+    const vec3 n_p = oct_decode(LOAD_U_IF(surf, BUF_NORMALS, normals, l.index, l.j, l.i));
+    TRACE_FETCH_AT(1, surf, BUF_NORMALS, l.j, l.i);
 #endif
 
     vfloat weight_sum = 0.0f, value_sum = 0.0f;
@@ -112,16 +119,17 @@ __kernel void bilateral(__global const float *ao_in,  /* raw accessibility, `pit
                 const vint qx = l.j + dx;
                 const int qy = l.i + dy;
                 const vint inside = surf & (qx >= 0) & (qx < width) & ALL_LANES((qy >= 0) & (qy < height));
+                const int tap = (dy + RADIUS) * WINDOW + dx + RADIUS;
                 const vint q_index = v_select(inside, qy * pitch + qx, l.index);
-                const vfloat d_q = GATHER_F(depth, q_index);
-                TRACE_FETCH(inside, BUF_DEPTH, qx, qy);
+                const vfloat d_q = LOAD_F_IF(inside, BUF_DEPTH, depth, q_index, qx, qy);
+                TRACE_FETCH_AT(OWN_READS + TAP_READS * tap, inside, BUF_DEPTH, qx, qy);
                 const vint use = inside & HAS_SURFACE(d_q);
-                const vfloat a_q = GATHER_F(ao_in, q_index);
-                TRACE_FETCH(use, BUF_AO, qx, qy);
-                vfloat w = depth_weight(d_q, d, inv_tolerance, spatial[(dy + RADIUS) * WINDOW + dx + RADIUS]);
+                const vfloat a_q = LOAD_F_IF(use, BUF_AO, ao_in, q_index, qx, qy);
+                TRACE_FETCH_AT(OWN_READS + TAP_READS * tap + 1, use, BUF_AO, qx, qy);
+                vfloat w = depth_weight(d_q, d, inv_tolerance, spatial[tap]);
 #if NORMAL_POWER > 0
-                w = w * normal_weight(n_p, oct_decode(GATHER_U(normals, q_index)));
-                TRACE_FETCH(use, BUF_NORMALS, qx, qy);
+                w = w * normal_weight(n_p, oct_decode(LOAD_U_IF(use, BUF_NORMALS, normals, q_index, qx, qy)));
+                TRACE_FETCH_AT(OWN_READS + TAP_READS * tap + 2, use, BUF_NORMALS, qx, qy);
 #endif
                 w = v_select(use, w, (vfloat)0.0f);
                 weight_sum = weight_sum + w;

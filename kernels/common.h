@@ -23,6 +23,7 @@
  *                       (PoCL's OpenCL builtins are out-of-line calls).
  *   IBAO_ORTHO          1 for an orthographic camera, 0 for a pinhole.
  *   IBAO_TRACE          1 to record every texel fetch (ibao_cl.profiler).
+ *   IBAO_RECORD_LOADS   1 (tests) to record every global load as well.
  */
 
 /* Kernels and their NumPy twins (tests/twins.py) must round alike: no fused
@@ -321,36 +322,98 @@ inline vuint oct_encode(vec3 n) {
     return (v_as_uint(qx) & 0xffffu) | (v_as_uint(qy) << 16);
 }
 
-/* ---- fetch tracing (ibao_cl.profiler) -------------------------------------------
- * With IBAO_TRACE each work-item writes every texel it fetches, in program
- * order, to slot (item * TRACE_STRIDE + fetch) of `trace`, one uint each:
- * (buffer << 30) | (y << 15) | x; untouched slots keep the host's 0xffffffff.
- * The trace records the fetches the method performs -- a sample that falls
- * outside the image or on an empty pixel is not fetched -- which is what a
- * GPU kernel that branches on those conditions issues.  Traced builds run one
- * pixel per work-item, the shape of a GPU dispatch.  Without IBAO_TRACE the
- * macros are empty and the kernels are exactly the untraced code. */
+/* ---- global loads and fetch tracing (ibao_cl.profiler) -------------------------
+ * Every read of a __global buffer goes through the LOAD_* macros below, which
+ * name the texel read (buffer BUF_*, column x, row y).  A load that a lane
+ * does not use is not made: with one pixel per work-item (GPUs, traced
+ * builds) it sits behind its condition -- a skipped sample, the samples and
+ * normal of a pixel without a surface, every load of a work-item outside the
+ * image (the padding rows and columns of a work-group, whose outputs nothing
+ * reads) -- and reads as 0.  Lane vectors (CPUs, never traced) gather every
+ * lane, branch-free: the caller points a skipping lane at its own texel (a
+ * cached line) and discards the value. */
 #define BUF_DEPTH 0u
 #define BUF_NORMALS 1u
 #define BUF_AO 2u
+/* A texel as the trace and the load record store it: (buffer << 30) | (y << 15) | x. */
+#define TEXEL_WORD(buf, x, y) (((buf) << 30) | ((uint)(y) << 15) | (uint)(x))
+
+/* Whether this work-item's pixel lies in the image (LANES = 1; lane vectors: always). */
+#if LANES == 1
+#define PIXEL_IN_IMAGE(width, height) ((int)get_global_id(0) < (width) && (int)get_global_id(1) < (height))
+#else
+#define PIXEL_IN_IMAGE(width, height) 1
+#endif
+
+/* LOAD_FIELD_IF(T, mask, buf, p, i, f, col, row): field f (.x, or nothing) of element i of p, the
+ * texel (col, row) of buffer buf, where mask holds, else 0; LOAD_F_IF / LOAD_U_IF for float / uint
+ * images; LOAD_PAIR_IF reads both fields of a float2 texel (one load) into first and second. */
+#if LANES == 1
+#define LOAD_FIELD_IF(T, mask, buf, p, i, f, col, row) ((mask) ? (RECORD_LOAD(buf, col, row), (p)[i] f) : (T)(0))
+#define LOAD_PAIR_IF(mask, buf, p, i, col, row, first, second)                      \
+    do {                                                                            \
+        const float2 pair_ = LOAD_FIELD_IF(float2, mask, buf, p, i, , col, row);    \
+        first = pair_.x;                                                            \
+        second = pair_.y;                                                           \
+    } while (0)
+#else
+#define LOAD_FIELD_IF(T, mask, buf, p, i, f, col, row) GATHER(T, p, i, f)
+#define LOAD_PAIR_IF(mask, buf, p, i, col, row, first, second)                      \
+    do {                                                                            \
+        first = GATHER(vfloat, p, i, .x);                                           \
+        second = GATHER(vfloat, p, i, .y);                                          \
+    } while (0)
+#endif
+#define LOAD_F_IF(mask, buf, p, i, x, y) LOAD_FIELD_IF(vfloat, mask, buf, p, i, , x, y)
+#define LOAD_U_IF(mask, buf, p, i, x, y) LOAD_FIELD_IF(vuint, mask, buf, p, i, , x, y)
+
+/* With IBAO_TRACE each work-item writes the texel of every fetch it makes to the slot of
+ * the fetch's instruction: slot k of work-item `item` is word item * TRACE_STRIDE + k of
+ * `trace`, the same instruction in every work-item -- what a GPU issues as one request
+ * across a wavefront -- and slots in program order, so that the replay issues them in
+ * order.  Slots of fetches not made keep the host's 0xffffffff.  Each kernel lists its
+ * slots and its TRACE_STRIDE.  Traced builds run one pixel per work-item, the shape of a
+ * GPU dispatch.  Without IBAO_TRACE the macros are empty and the kernels are exactly the
+ * untraced code.
+ *
+ * IBAO_RECORD_LOADS (tests only, with IBAO_TRACE): the LOAD_* macros themselves append every
+ * load a work-item executes, in execution order, to its TRACE_STRIDE + 1 words after the
+ * trace's (the record starts at word global size * TRACE_STRIDE); a last word used means
+ * more loads than slots.  The tests compare this record with the trace. */
 #if IBAO_TRACE
 #if LANES != 1
 #error "traced builds run one pixel per work-item (LANES=1)"
 #endif
 #define TRACE_ARG , __global uint *trace
-#define TRACE_BEGIN(width, height)                                                         \
-    const int trace_live = (int)get_global_id(0) < (width) && (int)get_global_id(1) < (height); \
-    int trace_slot = ((int)get_global_id(1) * (int)get_global_size(0) + (int)get_global_id(0)) * TRACE_STRIDE
-#define TRACE_FETCH(mask, buf, x, y) TRACE_FETCH_ANY(trace_live && (mask), buf, x, y)
-/* A fetch made for the work-group (a shared tile), recorded even by work-items outside the image. */
-#define TRACE_FETCH_ANY(mask, buf, x, y)                                           \
-    do {                                                                           \
-        if (mask)                                                                  \
-            trace[trace_slot++] = ((buf) << 30) | ((uint)(y) << 15) | (uint)(x);   \
+#define TRACE_BEGIN()                                                                                  \
+    const int trace_item = (int)get_global_id(1) * (int)get_global_size(0) + (int)get_global_id(0);  \
+    __global uint *const trace_slots = trace + trace_item * TRACE_STRIDE;                            \
+    RECORD_BEGIN
+#define TRACE_FETCH_AT(slot, mask, buf, x, y)                  \
+    do {                                                       \
+        if (mask)                                              \
+            trace_slots[slot] = TEXEL_WORD(buf, x, y);         \
     } while (0)
 #else
 #define TRACE_ARG
-#define TRACE_BEGIN(width, height)
-#define TRACE_FETCH(mask, buf, x, y)
-#define TRACE_FETCH_ANY(mask, buf, x, y)
+#define TRACE_BEGIN()
+#define TRACE_FETCH_AT(slot, mask, buf, x, y)
+#endif
+
+#ifndef IBAO_RECORD_LOADS
+#define IBAO_RECORD_LOADS 0
+#endif
+#if IBAO_RECORD_LOADS
+#if !IBAO_TRACE
+#error "IBAO_RECORD_LOADS writes after the trace: build with IBAO_TRACE"
+#endif
+#define RECORD_BEGIN                                                                              \
+    __global uint *const record_words =                                                           \
+        trace + ((int)(get_global_size(0) * get_global_size(1)) * TRACE_STRIDE + trace_item * (TRACE_STRIDE + 1)); \
+    int record_count = 0
+#define RECORD_LOAD(buf, x, y) \
+    (record_words[record_count < TRACE_STRIDE ? record_count++ : TRACE_STRIDE] = TEXEL_WORD(buf, x, y))
+#else
+#define RECORD_BEGIN
+#define RECORD_LOAD(buf, x, y) ((void)0)
 #endif

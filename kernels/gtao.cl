@@ -78,11 +78,12 @@
  * bent normals are not used.
  *
  * Loads and the trace.  A sample that falls outside the image or on the pixel
- * itself, or any sample of a pixel without a surface, issues no load: with
- * one pixel per work-item (GPUs, the traced build) the load is predicated,
- * and CPU lane vectors read such lanes from the pixel's own texel (a cached
- * line) and discard the value.  With IBAO_TRACE each fetch is written to the
- * slot of its instruction: 0 the pixel's depth, 1 its normal, and
+ * itself, any sample or normal of a pixel without a surface, and every load
+ * of a work-item outside the image issue no load: with one pixel per
+ * work-item (GPUs, the traced build) the load is predicated, and CPU lane
+ * vectors read such lanes from the pixel's own texel (a cached line) and
+ * discard the value (common.h, LOAD_*).  With IBAO_TRACE each fetch is
+ * written to the slot of its instruction: 0 the pixel's depth, 1 its normal, and
  *   2 + 2 (k NSTEPS + t) + side      (side 0: +offset, 1: -offset)
  * for step t of slice k; slots of loads not issued keep the host's
  * 0xffffffff.  TRACE_STRIDE = 2 + NSLICES NSTEPS 2.
@@ -251,29 +252,6 @@ inline vuint v_popcount(vuint x) {
 }
 #endif
 
-/* ---- loads and fixed-slot tracing -------------------------------------------- */
-/* Element i of p where mask holds, else 0; no load for the other lanes (one
- * pixel per work-item), or a read of the lane's own texel `own` (CPU lanes). */
-#if LANES == 1
-#define GATHER_IF(mask, p, i, own) ((mask) ? (p)[i] : 0.0f)
-#else
-#define GATHER_IF(mask, p, i, own) v_select((mask), GATHER_F(p, v_select((mask), (i), (own))), (vfloat)0.0f)
-#endif
-
-#if IBAO_TRACE
-#define HTRACE_BEGIN(width, height)                                                                 \
-    const int htrace_live = (int)get_global_id(0) < (width) && (int)get_global_id(1) < (height);    \
-    const int htrace_base = ((int)get_global_id(1) * (int)get_global_size(0) + (int)get_global_id(0)) * TRACE_STRIDE
-#define HTRACE_AT(slot, mask, buf, x, y)                                                        \
-    do {                                                                                        \
-        if (htrace_live && (mask))                                                              \
-            trace[htrace_base + (slot)] = ((buf) << 30) | ((uint)(y) << 15) | (uint)(x);        \
-    } while (0)
-#else
-#define HTRACE_BEGIN(width, height)
-#define HTRACE_AT(slot, mask, buf, x, y)
-#endif
-
 /* Component of a view-space vector along v (orthographic: v = +z). */
 #if IBAO_ORTHO
 #define ALONG_VIEW(a) ((a).z)
@@ -303,15 +281,16 @@ __kernel void AO_KERNEL(__global const float *depth,        /* linear view depth
                         TRACE_ARG) {
     const Lanes l = lanes_of_work_item(width, height, pitch);
     const Intrinsics cam = make_intrinsics(fx, fy, cx, cy);
-    HTRACE_BEGIN(width, height);
+    const int live = PIXEL_IN_IMAGE(width, height);
+    TRACE_BEGIN();
 
     /* Step 1: P, n, v, the radius on screen. */
-    const vfloat d_raw = GATHER_F(depth, l.index);
-    HTRACE_AT(0, 1, BUF_DEPTH, l.j, l.i);
+    const vfloat d_raw = LOAD_F_IF(live, BUF_DEPTH, depth, l.index, l.j, l.i);
+    TRACE_FETCH_AT(0, live, BUF_DEPTH, l.j, l.i);
     const vint surf = HAS_SURFACE(d_raw);
     const vfloat d = v_select(surf, d_raw, (vfloat)1.0f);
-    const vec3 n_raw = oct_decode(GATHER_U(normals, l.index));
-    HTRACE_AT(1, surf, BUF_NORMALS, l.j, l.i);
+    const vec3 n_raw = oct_decode(LOAD_U_IF(surf, BUF_NORMALS, normals, l.index, l.j, l.i));
+    TRACE_FETCH_AT(1, surf, BUF_NORMALS, l.j, l.i);
     const vec3 p = unproject(cam, v_float(l.j) + 0.5f, (float)l.i + 0.5f, d);
 #if IBAO_ORTHO
     const vfloat rx = radius * fx, ry = radius * fy;
@@ -375,8 +354,8 @@ __kernel void AO_KERNEL(__global const float *depth,        /* linear view depth
                 const vint qx = l.j + sign * ox, qy = l.i + sign * oy;
                 const vint inside = surf & moved & (qx >= 0) & (qx < width) & (qy >= 0) & (qy < height);
                 const vint q_index = v_select(inside, qy, (vint)l.i) * pitch + v_select(inside, qx, l.j);
-                const vfloat d_q = GATHER_IF(inside, depth, q_index, l.index);
-                HTRACE_AT(2 + 2 * (k * NSTEPS + t) + side, inside, BUF_DEPTH, qx, qy);
+                const vfloat d_q = LOAD_F_IF(inside, BUF_DEPTH, depth, q_index, qx, qy);
+                TRACE_FETCH_AT(2 + 2 * (k * NSTEPS + t) + side, inside, BUF_DEPTH, qx, qy);
                 const vint use = inside & HAS_SURFACE(d_q);
                 const vec3 q = unproject(cam, v_float(qx) + 0.5f, v_float(qy) + 0.5f, d_q);
                 const vec3 delta = v3_sub(q, p);

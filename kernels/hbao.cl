@@ -88,7 +88,8 @@
  * Build-time constants: NS samples, ND directions, TILE, the switches of
  * common.h.  With IBAO_TRACE, TRACE_STRIDE = 2 + NS: slot 0 is the pixel's
  * depth, slot 1 its normal, slot 2 + k sample k (directions in order, steps
- * within each); a slot stays unused when that fetch is not made.
+ * within each); a slot stays unused when that fetch is not made (common.h,
+ * "global loads and fetch tracing").
  */
 #include "common.h"
 
@@ -125,31 +126,6 @@ inline vfloat atan2_poly(vfloat y, vfloat x) {
     return v_select(y < 0.0f, -r2, r2);
 }
 
-/* A fetch that a lane skips is not made: with one pixel per work-item (GPUs,
- * traced builds) the load sits behind its condition, so the trace below is
- * exactly the loads issued; lane vectors (CPUs, never traced) gather every
- * lane, and a skipping lane reads its own texel, which it then ignores. */
-#if LANES == 1
-#define LOAD_F_IF(mask, p, i) ((mask) ? (p)[i] : 0.0f)
-#define LOAD_U_IF(mask, p, i) ((mask) ? (p)[i] : 0u)
-#else
-#define LOAD_F_IF(mask, p, i) GATHER_F(p, i)
-#define LOAD_U_IF(mask, p, i) GATHER_U(p, i)
-#endif
-
-/* Trace a fetch in its own slot (a fixed index per fetch instruction, not the
- * count of fetches so far), so that slot k of every work-item is the same
- * instruction -- what a GPU issues as one request across a wavefront. */
-#if IBAO_TRACE
-#define TRACE_FETCH_AT(slot, mask, buf, x, y)                                            \
-    do {                                                                                 \
-        if (trace_live && (mask))                                                        \
-            trace[trace_slot + (slot)] = ((buf) << 30) | ((uint)(y) << 15) | (uint)(x);  \
-    } while (0)
-#else
-#define TRACE_FETCH_AT(slot, mask, buf, x, y)
-#endif
-
 __kernel void hbao(__global const float *depth,        /* linear view depth, `pitch` per row */
                    __global const uint *normals,       /* octahedral view-space normals */
                    __global float *ao,                 /* out: raw (noisy) accessibility */
@@ -168,14 +144,15 @@ __kernel void hbao(__global const float *depth,        /* linear view depth, `pi
                    TRACE_ARG) {
     const Lanes l = lanes_of_work_item(width, height, pitch);
     const Intrinsics cam = make_intrinsics(fx, fy, cx, cy);
-    TRACE_BEGIN(width, height);
+    const int live = PIXEL_IN_IMAGE(width, height);
+    TRACE_BEGIN();
 
     /* Step 1: P, n, v and the radius on screen. */
-    const vfloat d_raw = GATHER_F(depth, l.index);
-    TRACE_FETCH_AT(0, 1, BUF_DEPTH, l.j, l.i);
+    const vfloat d_raw = LOAD_F_IF(live, BUF_DEPTH, depth, l.index, l.j, l.i);
+    TRACE_FETCH_AT(0, live, BUF_DEPTH, l.j, l.i);
     const vint surf = HAS_SURFACE(d_raw);
     const vfloat d = v_select(surf, d_raw, (vfloat)1.0f);
-    const vec3 n = oct_decode(LOAD_U_IF(surf, normals, l.index));
+    const vec3 n = oct_decode(LOAD_U_IF(surf, BUF_NORMALS, normals, l.index, l.j, l.i));
     TRACE_FETCH_AT(1, surf, BUF_NORMALS, l.j, l.i);
     const vfloat u = v_float(l.j) + 0.5f, v = (float)l.i + 0.5f;
     const vec3 p = unproject(cam, u, v, d);
@@ -235,7 +212,7 @@ __kernel void hbao(__global const float *depth,        /* linear view depth, `pi
             const vint qy = v_int(v_select(inside, qyf, (vfloat)0.0f));
             inside = inside & ((qx != l.j) | (qy != l.i));
             const vint q_index = v_select(inside, qy * pitch + qx, l.index);
-            const vfloat d_q = LOAD_F_IF(inside, depth, q_index);
+            const vfloat d_q = LOAD_F_IF(inside, BUF_DEPTH, depth, q_index, qx, qy);
             TRACE_FETCH_AT(first_slot + s, inside, BUF_DEPTH, qx, qy);
             const vint use = inside & HAS_SURFACE(d_q);
 

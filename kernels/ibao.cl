@@ -69,8 +69,16 @@
  * Build-time constants: NS samples, IBAO_EMITTER, IBAO_PRODUCT, IBAO_FORM,
  * IBAO_INTERLEAVED, IBAO_LOCAL_TILE (0: off) with GROUP_W, GROUP_H, the
  * switches of common.h.
- * With IBAO_TRACE, TRACE_STRIDE = 2 + 2 NS (ibao), 2 + 2 ceil(TILE_W TILE_H /
- * (GROUP_W GROUP_H)) (ibao with the tile) or 2 (surfels).
+ * With IBAO_TRACE (common.h, "global loads and fetch tracing"), slot 0 is the
+ * pixel's own surfel (depth, in ibao_surfels), 1 its normal, and then
+ *   ibao:                2 + SAMPLE_READS k: sample k's surfel, + 1 its normal
+ *                        (IBAO_EMITTER != 2), TRACE_STRIDE = 2 + SAMPLE_READS NS;
+ *   ibao with the tile:  2 + SAMPLE_READS n: the work-item's n-th tile texel
+ *                        (its normal next), TRACE_STRIDE = 2 + SAMPLE_READS
+ *                        ceil(TILE_W TILE_H / (GROUP_W GROUP_H));
+ *   ibao_surfels:        TRACE_STRIDE = 2;
+ *   ibao_deinterleave_*: 1 + 2 t: tap t's depth, 2 + 2 t its AO,
+ *                        TRACE_STRIDE = 1 + 2 FILTER_TAPS.
  */
 #include "common.h"
 
@@ -89,6 +97,8 @@
 #ifndef IBAO_INTERLEAVED
 #define IBAO_INTERLEAVED 1
 #endif
+/* Global reads per sample (or tile texel): the surfel, and its normal unless the emitter is "solid". */
+#define SAMPLE_READS (IBAO_EMITTER != 2 ? 2 : 1)
 #if IBAO_LOCAL_TILE
 #if LANES != 1
 #error "the local-memory tile is a GPU variant: one pixel per work-item (LANES=1)"
@@ -120,14 +130,15 @@ __kernel void ibao_surfels(__global const float *depth,   /* linear view depth, 
                            TRACE_ARG) {
     const Lanes l = lanes_of_work_item(width, height, pitch);
     const Intrinsics cam = make_intrinsics(fx, fy, cx, cy);
-    TRACE_BEGIN(width, height);
+    const int live = PIXEL_IN_IMAGE(width, height);
+    TRACE_BEGIN();
 
-    const vfloat d_raw = GATHER_F(depth, l.index);
-    TRACE_FETCH(1, BUF_DEPTH, l.j, l.i);
+    const vfloat d_raw = LOAD_F_IF(live, BUF_DEPTH, depth, l.index, l.j, l.i);
+    TRACE_FETCH_AT(0, live, BUF_DEPTH, l.j, l.i);
     const vint surf = HAS_SURFACE(d_raw);
     const vfloat d = v_select(surf, d_raw, (vfloat)1.0f);
-    const vec3 n = oct_decode(GATHER_U(normals, l.index));
-    TRACE_FETCH(surf, BUF_NORMALS, l.j, l.i);
+    const vec3 n = oct_decode(LOAD_U_IF(surf, BUF_NORMALS, normals, l.index, l.j, l.i));
+    TRACE_FETCH_AT(1, surf, BUF_NORMALS, l.j, l.i);
     const vec3 q = unproject(cam, v_float(l.j) + 0.5f, (float)l.i + 0.5f, d);
     const vfloat area = pixel_footprint(cam, d) / v_max(view_cosine(n, q), (vfloat)MIN_VIEW_COSINE);
     STORE_PAIRS(surfels, l, v_select(surf, d, (vfloat)0.0f), v_select(surf, area, (vfloat)0.0f));
@@ -149,14 +160,15 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
                    TRACE_ARG) {
     const Lanes l = lanes_of_work_item(width, height, pitch);
     const Intrinsics cam = make_intrinsics(fx, fy, cx, cy);
-    TRACE_BEGIN(width, height);
+    const int live = PIXEL_IN_IMAGE(width, height);
+    TRACE_BEGIN();
 
-    const vfloat d_raw = GATHER(vfloat, surfels, l.index, .x);
-    TRACE_FETCH(1, BUF_DEPTH, l.j, l.i);
+    const vfloat d_raw = LOAD_FIELD_IF(vfloat, live, BUF_DEPTH, surfels, l.index, .x, l.j, l.i);
+    TRACE_FETCH_AT(0, live, BUF_DEPTH, l.j, l.i);
     const vint surf = d_raw > 0.0f;
     const vfloat d = v_select(surf, d_raw, (vfloat)1.0f); /* finite arithmetic on empty lanes */
-    const vec3 n_p = oct_decode(GATHER_U(normals, l.index));
-    TRACE_FETCH(surf, BUF_NORMALS, l.j, l.i);
+    const vec3 n_p = oct_decode(LOAD_U_IF(surf, BUF_NORMALS, normals, l.index, l.j, l.i));
+    TRACE_FETCH_AT(1, surf, BUF_NORMALS, l.j, l.i);
     const vfloat u = v_float(l.j) + 0.5f, v = (float)l.i + 0.5f;
     const vec3 p = unproject(cam, u, v, d);
 
@@ -168,16 +180,20 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
 #endif
     const int tile_x0 = (int)get_group_id(0) * GROUP_W - IBAO_LOCAL_TILE;
     const int tile_y0 = (int)get_group_id(1) * GROUP_H - IBAO_LOCAL_TILE;
+    /* Every work-item of the group, padding included, loads its share (the n-th texel it copies is at
+     * trace slot 2 + SAMPLE_READS n); texels outside the image are not loaded and read as 0. */
+    int n = 0;
     for (int t = (int)(get_local_id(1) * GROUP_W + get_local_id(0)); t < TILE_W * TILE_H; t += GROUP_W * GROUP_H) {
         const int tx = tile_x0 + t % TILE_W, ty = tile_y0 + t / TILE_W;
         const int in_image = tx >= 0 && ty >= 0 && tx < width && ty < height;
-        const int at = in_image ? ty * pitch + tx : 0;
-        tile[t] = in_image ? surfels[at] : (surfel)(0.0f, 0.0f);
-        TRACE_FETCH_ANY(in_image, BUF_DEPTH, tx, ty);
+        const int at = ty * pitch + tx;
+        tile[t] = LOAD_FIELD_IF(surfel, in_image, BUF_DEPTH, surfels, at, , tx, ty);
+        TRACE_FETCH_AT(2 + SAMPLE_READS * n, in_image, BUF_DEPTH, tx, ty);
 #if IBAO_EMITTER != 2
-        tile_normals[t] = normals[at];
-        TRACE_FETCH_ANY(in_image, BUF_NORMALS, tx, ty);
+        tile_normals[t] = LOAD_U_IF(in_image, BUF_NORMALS, normals, at, tx, ty);
+        TRACE_FETCH_AT(3 + SAMPLE_READS * n, in_image, BUF_NORMALS, tx, ty);
 #endif
+        ++n;
     }
     barrier(CLK_LOCAL_MEM_FENCE);
 #endif
@@ -232,9 +248,9 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
         const vfloat d_q = s_q.x, a_q = s_q.y;
 #else
         const vint q_index = v_select(inside, qy * pitch + qx, l.index);
-        const vfloat d_q = GATHER(vfloat, surfels, q_index, .x);
-        const vfloat a_q = GATHER(vfloat, surfels, q_index, .y);
-        TRACE_FETCH(inside, BUF_DEPTH, qx, qy);
+        vfloat d_q, a_q;
+        LOAD_PAIR_IF(inside, BUF_DEPTH, surfels, q_index, qx, qy, d_q, a_q);
+        TRACE_FETCH_AT(2 + SAMPLE_READS * k, inside, BUF_DEPTH, qx, qy);
 #endif
         const vint use = inside & (d_q > 0.0f);
 
@@ -268,8 +284,8 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
 #if IBAO_LOCAL_TILE
         const vec3 n_q = oct_decode(tile_normals[q_tile]);
 #else
-        const vec3 n_q = oct_decode(GATHER_U(normals, q_index));
-        TRACE_FETCH(use, BUF_NORMALS, qx, qy);
+        const vec3 n_q = oct_decode(LOAD_U_IF(use, BUF_NORMALS, normals, q_index, qx, qy));
+        TRACE_FETCH_AT(3 + SAMPLE_READS * k, use, BUF_NORMALS, qx, qy);
 #endif
         const vfloat cos_q = v3_dot(n_q, to_q) * inv_dist;
 #if IBAO_EMITTER == 0
@@ -305,8 +321,10 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
  * that nothing blurs across a depth edge.  Together they average the 16 slots
  * of the tile (the 8 patterns, twice each) on a surface; separable, 10 taps
  * instead of the 25 of a 5x5 window (docs/TUNING.md, "IBAO estimator study").
- * Work-items whose whole window lies in the row read each tap as one vector
- * (vloadn); the others gather with clamped indices: same values, masked alike.
+ * Lane-vector work-items whose whole window lies in the row read each tap as
+ * one vector (the columns pass always does); the others gather with clamped
+ * indices, and with LANES = 1 (GPUs, traced builds) a pixel loads only the
+ * taps it uses (READ_TAP): same values where used, masked alike.
  * Empty pixels neither contribute nor change (A = 1).
  */
 #define FILTER_TAPS 5
@@ -315,36 +333,51 @@ inline float tap_weight(const int t) { return (t == 0 || t == FILTER_TAPS - 1) ?
 
 /* LANES consecutive floats from any float index (PoCL's vloadn are out-of-line
  * calls; a lane vector type aligned like a float loads them inline). */
-#if LANES == 1
-#define LOAD_ROW(p, at) ((p)[at])
-#else
+#if LANES > 1
 typedef vfloat __attribute__((aligned(4))) vfloat_unaligned;
 #define LOAD_ROW(p, at) (*(__global const vfloat_unaligned *)((p) + (at)))
 #endif
 
+/* Tap t read texel by texel (edges; every tap with LANES = 1): q's depth where
+ * inside, its AO where it has a surface as well; index q_index. */
+#define READ_TAP(t, inside, q_index, qx, qy, d_q, a_q)                                \
+    do {                                                                              \
+        d_q = LOAD_F_IF(inside, BUF_DEPTH, depth, q_index, qx, qy);                   \
+        TRACE_FETCH_AT(1 + 2 * (t), inside, BUF_DEPTH, qx, qy);                       \
+        const vint has_ = (inside) & HAS_SURFACE(d_q);                                \
+        a_q = LOAD_F_IF(has_, BUF_AO, ao_in, q_index, qx, qy);                        \
+        TRACE_FETCH_AT(2 + 2 * (t), has_, BUF_AO, qx, qy);                            \
+    } while (0)
+
 __kernel void ibao_deinterleave_rows(__global const float *ao_in, __global const float *depth,
                                      __global float *ao_out, const int width, const int height, const int pitch,
-                                     const float tolerance) {
+                                     const float tolerance TRACE_ARG) {
     const Lanes l = lanes_of_work_item(width, height, pitch);
-    const vfloat d_raw = GATHER_F(depth, l.index);
+    const int live = PIXEL_IN_IMAGE(width, height);
+    TRACE_BEGIN();
+    const vfloat d_raw = LOAD_F_IF(live, BUF_DEPTH, depth, l.index, l.j, l.i);
+    TRACE_FETCH_AT(0, live, BUF_DEPTH, l.j, l.i);
     const vint surf = HAS_SURFACE(d_raw);
     const vfloat d = v_select(surf, d_raw, (vfloat)1.0f);
     const vfloat inv_tolerance = 1.0f / (d * tolerance);
+#if LANES > 1
     const int row = l.i * pitch, j0 = (int)get_global_id(0) * LANES;
     const int whole = j0 >= FILTER_TAPS / 2 && j0 + LANES + FILTER_TAPS / 2 <= pitch;
+#endif
     vfloat weight_sum = 0.0f, value_sum = 0.0f;
     for (int t = 0; t < FILTER_TAPS; ++t) {
         const int dx = t - FILTER_TAPS / 2;
         const vint qx = l.j + dx;
         const vint inside = surf & (qx >= 0) & (qx < width);
         vfloat d_q, a_q;
+#if LANES > 1
         if (whole) {
             d_q = LOAD_ROW(depth, row + j0 + dx);
             a_q = LOAD_ROW(ao_in, row + j0 + dx);
-        } else {
-            const vint q_index = v_select(inside, l.index + dx, l.index);
-            d_q = GATHER_F(depth, q_index);
-            a_q = GATHER_F(ao_in, q_index);
+        } else
+#endif
+        {
+            READ_TAP(t, inside, v_select(inside, l.index + dx, l.index), qx, l.i, d_q, a_q);
         }
         const vint use = inside & HAS_SURFACE(d_q);
         const vfloat x = v_abs(d_q - d) * inv_tolerance;
@@ -360,21 +393,29 @@ __kernel void ibao_deinterleave_rows(__global const float *ao_in, __global const
 
 __kernel void ibao_deinterleave_columns(__global const float *ao_in, __global const float *depth,
                                         __global float *ao_out, const int width, const int height, const int pitch,
-                                        const float tolerance) {
+                                        const float tolerance TRACE_ARG) {
     const Lanes l = lanes_of_work_item(width, height, pitch);
-    const vfloat d_raw = GATHER_F(depth, l.index);
+    const int live = PIXEL_IN_IMAGE(width, height);
+    TRACE_BEGIN();
+    const vfloat d_raw = LOAD_F_IF(live, BUF_DEPTH, depth, l.index, l.j, l.i);
+    TRACE_FETCH_AT(0, live, BUF_DEPTH, l.j, l.i);
     const vint surf = HAS_SURFACE(d_raw);
     const vfloat d = v_select(surf, d_raw, (vfloat)1.0f);
     const vfloat inv_tolerance = 1.0f / (d * tolerance);
-    const int j0 = (int)get_global_id(0) * LANES;
     vfloat weight_sum = 0.0f, value_sum = 0.0f;
     for (int t = 0; t < FILTER_TAPS; ++t) {
         const int qy = l.i + t - FILTER_TAPS / 2;
         const int in_rows = qy >= 0 && qy < height;
-        const int at = (in_rows ? qy : l.i) * pitch + j0; /* the row stays inside the image */
-        const vfloat d_q = LOAD_ROW(depth, at);
-        const vfloat a_q = LOAD_ROW(ao_in, at);
-        const vint use = surf & ALL_LANES(in_rows) & HAS_SURFACE(d_q);
+        const int at = (in_rows ? qy : l.i) * pitch; /* the row stays inside the image */
+        const vint inside = surf & ALL_LANES(in_rows);
+        vfloat d_q, a_q;
+#if LANES > 1
+        d_q = LOAD_ROW(depth, at + (int)get_global_id(0) * LANES);
+        a_q = LOAD_ROW(ao_in, at + (int)get_global_id(0) * LANES);
+#else
+        READ_TAP(t, inside, at + l.j, l.j, qy, d_q, a_q);
+#endif
+        const vint use = inside & HAS_SURFACE(d_q);
         const vfloat x = v_abs(d_q - d) * inv_tolerance;
         const vfloat tukey = v_select(x < 1.0f, (1.0f - x * x) * (1.0f - x * x), (vfloat)0.0f);
         const vfloat w = v_select(use, tap_weight(t) * tukey, (vfloat)0.0f);

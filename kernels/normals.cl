@@ -10,7 +10,10 @@
  *   camera (zero, non-finite or missing normals face the camera).
  * Both write the octahedral 32-bit texels of common.h.
  *
- * With IBAO_TRACE, TRACE_STRIDE = 5 (reconstruct_normals) or 2 (pack_normals).
+ * With IBAO_TRACE (common.h, "global loads and fetch tracing"), TRACE_STRIDE = 5
+ * for reconstruct_normals (slot 0 the pixel's depth, 1-4 its left, right, upper
+ * and lower neighbours) and 4 for pack_normals (slot 0 the depth, 1-3 the
+ * given normal's x, y, z, traced as buffer 1).
  */
 #include "common.h"
 
@@ -53,10 +56,11 @@ __kernel void reconstruct_normals(__global const float *depth, /* linear view de
                                   TRACE_ARG) {
     const Lanes l = lanes_of_work_item(width, height, pitch);
     const Intrinsics cam = make_intrinsics(fx, fy, cx, cy);
-    TRACE_BEGIN(width, height);
+    const int live = PIXEL_IN_IMAGE(width, height);
+    TRACE_BEGIN();
 
-    const vfloat d_raw = GATHER_F(depth, l.index);
-    TRACE_FETCH(1, BUF_DEPTH, l.j, l.i);
+    const vfloat d_raw = LOAD_F_IF(live, BUF_DEPTH, depth, l.index, l.j, l.i);
+    TRACE_FETCH_AT(0, live, BUF_DEPTH, l.j, l.i);
     const vint surf = HAS_SURFACE(d_raw);
     const vfloat d = v_select(surf, d_raw, (vfloat)1.0f);
     const vfloat u = v_float(l.j) + 0.5f, v = (float)l.i + 0.5f;
@@ -65,14 +69,14 @@ __kernel void reconstruct_normals(__global const float *depth, /* linear view de
     /* Neighbours left, right, up (row i - 1) and down (row i + 1). */
     const vint has_left = surf & (l.j > 0), has_right = surf & (l.j < width - 1);
     const vint has_up = surf & ALL_LANES(l.i > 0), has_down = surf & ALL_LANES(l.i < height - 1);
-    const vfloat d_left = GATHER_F(depth, v_select(has_left, l.index - 1, l.index));
-    TRACE_FETCH(has_left, BUF_DEPTH, l.j - 1, l.i);
-    const vfloat d_right = GATHER_F(depth, v_select(has_right, l.index + 1, l.index));
-    TRACE_FETCH(has_right, BUF_DEPTH, l.j + 1, l.i);
-    const vfloat d_up = GATHER_F(depth, v_select(has_up, l.index - pitch, l.index));
-    TRACE_FETCH(has_up, BUF_DEPTH, l.j, l.i - 1);
-    const vfloat d_down = GATHER_F(depth, v_select(has_down, l.index + pitch, l.index));
-    TRACE_FETCH(has_down, BUF_DEPTH, l.j, l.i + 1);
+    const vfloat d_left = LOAD_F_IF(has_left, BUF_DEPTH, depth, v_select(has_left, l.index - 1, l.index), l.j - 1, l.i);
+    TRACE_FETCH_AT(1, has_left, BUF_DEPTH, l.j - 1, l.i);
+    const vfloat d_right = LOAD_F_IF(has_right, BUF_DEPTH, depth, v_select(has_right, l.index + 1, l.index), l.j + 1, l.i);
+    TRACE_FETCH_AT(2, has_right, BUF_DEPTH, l.j + 1, l.i);
+    const vfloat d_up = LOAD_F_IF(has_up, BUF_DEPTH, depth, v_select(has_up, l.index - pitch, l.index), l.j, l.i - 1);
+    TRACE_FETCH_AT(3, has_up, BUF_DEPTH, l.j, l.i - 1);
+    const vfloat d_down = LOAD_F_IF(has_down, BUF_DEPTH, depth, v_select(has_down, l.index + pitch, l.index), l.j, l.i + 1);
+    TRACE_FETCH_AT(4, has_down, BUF_DEPTH, l.j, l.i + 1);
     const vint ok_left = has_left & HAS_SURFACE(d_left), ok_right = has_right & HAS_SURFACE(d_right);
     const vint ok_up = has_up & HAS_SURFACE(d_up), ok_down = has_down & HAS_SURFACE(d_down);
 
@@ -99,15 +103,21 @@ __kernel void pack_normals(__global const float *depth,     /* linear view depth
                            TRACE_ARG) {
     const Lanes l = lanes_of_work_item(width, height, pitch);
     const Intrinsics cam = make_intrinsics(fx, fy, cx, cy);
-    TRACE_BEGIN(width, height);
+    const int live = PIXEL_IN_IMAGE(width, height);
+    TRACE_BEGIN();
 
-    const vfloat d_raw = GATHER_F(depth, l.index);
-    TRACE_FETCH(1, BUF_DEPTH, l.j, l.i);
+    const vfloat d_raw = LOAD_F_IF(live, BUF_DEPTH, depth, l.index, l.j, l.i);
+    TRACE_FETCH_AT(0, live, BUF_DEPTH, l.j, l.i);
     const vint surf = HAS_SURFACE(d_raw);
     const vec3 p = unproject(cam, v_float(l.j) + 0.5f, (float)l.i + 0.5f, v_select(surf, d_raw, (vfloat)1.0f));
     const vint at = l.i * 3 * pitch + 3 * l.j;
-    const vec3 n = make_vec3(GATHER_F(given, at), GATHER_F(given, at + 1), GATHER_F(given, at + 2));
-    TRACE_FETCH(surf, BUF_NORMALS, l.j, l.i);
+    const vfloat nx = LOAD_F_IF(surf, BUF_NORMALS, given, at, l.j, l.i);
+    TRACE_FETCH_AT(1, surf, BUF_NORMALS, l.j, l.i);
+    const vfloat ny = LOAD_F_IF(surf, BUF_NORMALS, given, at + 1, l.j, l.i);
+    TRACE_FETCH_AT(2, surf, BUF_NORMALS, l.j, l.i);
+    const vfloat nz = LOAD_F_IF(surf, BUF_NORMALS, given, at + 2, l.j, l.i);
+    TRACE_FETCH_AT(3, surf, BUF_NORMALS, l.j, l.i);
+    const vec3 n = make_vec3(nx, ny, nz);
     const vuint packed = oct_encode(facing_unit(n, p, surf));
     STORE_AT(vuint, normals, l.store, packed);
 }

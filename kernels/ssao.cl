@@ -25,7 +25,8 @@
  * camera, which is the cache behaviour the paper is about.
  *
  * Build-time constants: NS samples, TILE, plus the switches of common.h.
- * With IBAO_TRACE, TRACE_STRIDE = 2 + NS.
+ * With IBAO_TRACE, TRACE_STRIDE = 2 + NS: slot 0 the pixel's depth, 1 its
+ * normal, 2 + k sample k (common.h, "global loads and fetch tracing").
  */
 #include "common.h"
 
@@ -48,15 +49,16 @@ __kernel void ssao(__global const float *depth,      /* linear view depth, `pitc
                    TRACE_ARG) {
     const Lanes l = lanes_of_work_item(width, height, pitch);
     const Intrinsics cam = make_intrinsics(fx, fy, cx, cy);
-    TRACE_BEGIN(width, height);
+    const int live = PIXEL_IN_IMAGE(width, height);
+    TRACE_BEGIN();
 
     /* Step 1: position and normal of p. */
-    const vfloat d_raw = GATHER_F(depth, l.index);
-    TRACE_FETCH(1, BUF_DEPTH, l.j, l.i);
+    const vfloat d_raw = LOAD_F_IF(live, BUF_DEPTH, depth, l.index, l.j, l.i);
+    TRACE_FETCH_AT(0, live, BUF_DEPTH, l.j, l.i);
     const vint surf = HAS_SURFACE(d_raw);
     const vfloat d = v_select(surf, d_raw, (vfloat)1.0f);
-    const vec3 n = oct_decode(GATHER_U(normals, l.index));
-    TRACE_FETCH(surf, BUF_NORMALS, l.j, l.i);
+    const vec3 n = oct_decode(LOAD_U_IF(surf, BUF_NORMALS, normals, l.index, l.j, l.i));
+    TRACE_FETCH_AT(1, surf, BUF_NORMALS, l.j, l.i);
     const vec3 p = unproject(cam, v_float(l.j) + 0.5f, (float)l.i + 0.5f, d);
 
     /* Step 2: tangent frame about n (Duff et al., "Building an Orthonormal
@@ -99,8 +101,8 @@ __kernel void ssao(__global const float *depth,      /* linear view depth, `pitc
         const vint sx = v_int(v_floor(v_select(inside, su, (vfloat)0.0f)));
         const vint sy = v_int(v_floor(v_select(inside, sv, (vfloat)0.0f)));
         const vint s_index = v_select(inside, sy * pitch + sx, l.index);
-        const vfloat d_s = GATHER_F(depth, s_index);
-        TRACE_FETCH(inside, BUF_DEPTH, sx, sy);
+        const vfloat d_s = LOAD_F_IF(inside, BUF_DEPTH, depth, s_index, sx, sy);
+        TRACE_FETCH_AT(2 + k, inside, BUF_DEPTH, sx, sy);
         /* Step 5: the 1-D occlusion function of the depth difference. */
 #if IBAO_ORTHO
         const vfloat sample_bias = bias + slope;

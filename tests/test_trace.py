@@ -4,7 +4,13 @@ The trace each kernel writes under IBAO_TRACE is compared, row for row, with
 the fetches its NumPy twin says the method performs (tests/twins.py), on
 analytic scenes and random depth maps: the trace doubles as an
 out-of-bounds-read detector and as a check of the fetch count the method
-promises.
+promises.  A row's fetch index is its slot, the fetch instruction: the
+twins record one fetch site per instruction in program order, and site k
+must be slot k (so slot 2 + k of IBAO holds sample k's texel as NumPy
+computes it).  Independently of the TRACE_FETCH_AT calls, an
+IBAO_RECORD_LOADS build has the load macros record every global load a
+work-item executes; that record must be the trace, load for load, in slot
+order.
 """
 
 import numpy as np
@@ -13,6 +19,7 @@ import pytest
 import analytic
 import ibao_cl
 import twins
+import twins_horizon
 from ibao_cl.bilateral import spatial_weights
 from ibao_cl.ibao import IBAOParams, disk_pattern
 from ibao_cl.profiler.trace import trace_kernel
@@ -43,7 +50,7 @@ def _inputs(scene, camera):
 
 
 def _check(run, record, camera):
-    expected = twins.expected_trace(record, run.global_size)
+    expected = twins_horizon.expected_slot_trace(record, run.global_size)
     trace = run.trace
     assert np.all((trace["x"] >= 0) & (trace["x"] < camera.width))
     assert np.all((trace["y"] >= 0) & (trace["y"] < camera.height))
@@ -136,7 +143,8 @@ def test_ibao_local_tile_is_the_same_ao_and_traces_its_tile(scene, emitter, loca
     run = trace_kernel("ibao-tiled", depth, CAMERA, normals=normals, local_size=local_size, **params)
     plain = trace_kernel("ibao", depth, CAMERA, normals=normals, local_size=local_size, **params)
     assert np.array_equal(run.output, plain.output)
-    # Expected fetches: the pixel's own surfel and normal, then its share of the tile, row by row.
+    # Expected fetches: the pixel's own surfel and normal, then its share of the tile, row by row, at the slot
+    # of the n-th texel it copies (work-items outside the image copy their share too).
     apron = 6  # ceil(max_radius_px) + 1
     (lx, ly), (gx, gy) = local_size, run.global_size
     tile_w, tile_h = lx + 2 * apron, ly + 2 * apron
@@ -144,19 +152,20 @@ def test_ibao_local_tile_is_the_same_ao_and_traces_its_tile(scene, emitter, loca
     for y in range(gy):
         for x in range(gx):
             live = x < CAMERA.width and y < CAMERA.height
-            fetches = []
+            fetches = []  # (slot, x, y, buffer)
             if live:
-                fetches.append((x, y, 0))
+                fetches.append((0, x, y, 0))
                 if np.isfinite(depth[y, x]):
-                    fetches.append((x, y, 1))
+                    fetches.append((1, x, y, 1))
+            reads = 1 if emitter == "solid" else 2
             x0, y0 = (x // lx) * lx - apron, (y // ly) * ly - apron
-            for t in range((y % ly) * lx + x % lx, tile_w * tile_h, lx * ly):
+            for n, t in enumerate(range((y % ly) * lx + x % lx, tile_w * tile_h, lx * ly)):
                 tx, ty = x0 + t % tile_w, y0 + t // tile_w
                 if 0 <= tx < CAMERA.width and 0 <= ty < CAMERA.height:
-                    fetches.append((tx, ty, 0))
+                    fetches.append((2 + reads * n, tx, ty, 0))
                     if emitter != "solid":
-                        fetches.append((tx, ty, 1))
-            rows += [(y * gx + x, k, fx, fy, b) for k, (fx, fy, b) in enumerate(fetches)]
+                        fetches.append((3 + reads * n, tx, ty, 1))
+            rows += [(y * gx + x, k, fx, fy, b) for k, fx, fy, b in fetches]
     expected = np.array(rows, dtype=run.trace.dtype)
     for field in ("item", "fetch", "x", "y", "buffer"):
         assert np.array_equal(run.trace[field], expected[field]), field
@@ -200,3 +209,136 @@ def test_cpus_never_take_the_local_tile():
     for lanes in (None, 1):
         frame = upload_frame(depth, CAMERA, normals, lanes=lanes)
         assert tile_apron(frame, IBAOParams.check(max_radius_px=2.0, samples=64)) == 0
+
+
+# ---- the load record: every global load the kernels execute is the trace -------------------------------
+
+#: 320 x 180 with 8 x 8 work-groups: rows 180-183 are padding work-items, which must load nothing.
+WIDE = ibao_cl.Camera.from_fov(320, 180, 60.0)
+
+
+def _holes(camera, seed):
+    """Random depth with every kind of hole (inf, NaN, 0, negative) and random normals."""
+    rng = np.random.default_rng(seed)
+    depth = rng.uniform(1.0, 6.0, camera.shape)
+    for hole, share in ((np.inf, 0.1), (np.nan, 0.05), (0.0, 0.05), (-1.0, 0.05)):
+        depth[rng.random(camera.shape) < share] = hole
+    return depth.astype(np.float32), rng.normal(size=camera.shape + (3,)).astype(np.float32)
+
+
+#: Every traced kernel of the registry, with settings that exercise each of its loads.
+RECORDED = [
+    pytest.param("normals", {}, id="normals"),
+    pytest.param("ssao-raw", dict(samples=12, radius=1.0), id="ssao-raw"),
+    pytest.param("bilateral", dict(blur_radius=2), id="bilateral"),
+    pytest.param("bilateral", dict(blur_radius=1, normal_power=2), id="bilateral-normals"),
+    pytest.param("hbao-raw", dict(samples=12, radius=1.0), id="hbao-raw"),
+    pytest.param("gtao-raw", dict(samples=12, radius=1.0), id="gtao-raw"),
+    pytest.param("vbao-raw", dict(samples=12, radius=1.0), id="vbao-raw"),
+    pytest.param("ibao-surfels", {}, id="ibao-surfels"),
+    pytest.param("ibao", dict(samples=10, radius=1.2, max_radius_px=9.0), id="ibao"),
+    pytest.param("ibao", dict(samples=10, radius=1.2, max_radius_px=9.0, emitter="front"), id="ibao-front"),
+    pytest.param("ibao-tiled", dict(samples=10, radius=1.2, max_radius_px=5.0), id="ibao-tiled"),
+    pytest.param("ibao-tiled", dict(samples=10, radius=1.2, max_radius_px=5.0, emitter="both"), id="ibao-tiled-both"),
+    pytest.param("ibao-deinterleave-rows", {}, id="ibao-deinterleave-rows"),
+    pytest.param("ibao-deinterleave-columns", {}, id="ibao-deinterleave-columns"),
+]
+
+
+def _assert_loads_are_the_trace(run):
+    """Per work-item, the recorded loads in execution order are the trace's fetches in slot order."""
+    trace, loads = run.trace, run.loads
+    assert trace.size == loads.size, "as many loads as traced fetches"
+    for field in ("item", "x", "y", "buffer"):
+        assert np.array_equal(trace[field], loads[field]), field
+
+
+@pytest.mark.parametrize("kernel,params", RECORDED)
+@pytest.mark.parametrize("camera", [WIDE, CAMERA], ids=["320x180", "37x23"])
+def test_load_record_is_the_trace(kernel, params, camera):
+    """Holes of every kind, samples outside the image, padding rows and columns: nothing loads that is not traced."""
+    depth, normals = _holes(camera, 5)
+    run = trace_kernel(kernel, depth, camera, normals=normals, record_loads=True, **params)
+    _assert_loads_are_the_trace(run)
+    gx, gy = run.global_size
+    x, y = run.trace["item"] % gx, run.trace["item"] // gx
+    if kernel != "ibao-tiled":  # the tile's loads are the work-group's, padding work-items included
+        assert np.all((x < camera.width) & (y < camera.height)), "a padding work-item loaded"
+        empty = ~twins.has_surface(depth)[y, x]
+        assert np.all(run.trace["fetch"][empty] == 0), "a pixel without a surface loaded more than its depth"
+
+
+def test_ibao_slots_are_the_sample_instructions_with_padding_rows():
+    """At 320 x 180 (padding rows 180-183) every trace entry in slot 2 + k is sample k's texel (the twin's)."""
+    depth, normals = _holes(WIDE, 6)
+    packed = twins.pack_normals(depth, normals, WIDE)
+    params = IBAOParams.check(radius=1.2, samples=10, max_radius_px=9.0)
+    run = trace_kernel("ibao", depth, WIDE, normals=normals, params=params)
+    record = []
+    twin = twins.ibao(depth, WIDE, packed, disk_pattern(10), radius=1.2, max_radius_px=9.0, bias=params.bias,
+                      strength=params.strength, combine=params.combine, record=record)
+    _check(run, record, WIDE)
+    assert np.array_equal(run.output, twin)
+
+
+def test_the_checks_can_fail():
+    """A compacted trace (fetch = count so far, the old numbering) fails the slot check; a trace that misses
+    a load the kernel made fails the load check."""
+    depth, normals = _holes(CAMERA, 7)
+    packed = twins.pack_normals(depth, normals, CAMERA)
+    run = trace_kernel("ssao-raw", depth, CAMERA, normals=normals, record_loads=True, samples=12, seed=3)
+    record = []
+    params = SSAOParams.check(radius=1.0, samples=12, seed=3)
+    twins.ssao(depth, CAMERA, packed, hemisphere_kernel(12, 3), rotation_tile(4, 3), radius=1.0, bias=params.bias,
+               intensity=params.intensity, tile=4, record=record)
+    _check(run, record, CAMERA)
+    _assert_loads_are_the_trace(run)
+    compacted = run.trace.copy()
+    starts = np.r_[0, np.flatnonzero(np.diff(compacted["item"])) + 1]
+    compacted["fetch"] = np.arange(compacted.size) - np.repeat(starts, np.diff(np.r_[starts, compacted.size]))
+    assert not np.array_equal(compacted["fetch"], run.trace["fetch"])  # some sample was skipped
+    with pytest.raises(AssertionError):
+        _check(type(run)(compacted, run.output, run.global_size, run.local_size, run.texel_bytes), record, CAMERA)
+    missing = np.delete(run.trace, np.flatnonzero(run.trace["fetch"] >= 2)[0])
+    with pytest.raises(AssertionError):
+        _assert_loads_are_the_trace(type(run)(missing, run.output, run.global_size, run.local_size,
+                                              run.texel_bytes, run.loads))
+
+
+def _deinterleave_record(ao, depth, axis):
+    """The fetches of one de-interleaving pass (kernels/ibao.cl): own depth, then per tap depth and AO."""
+    from ibao_cl.ibao import DEINTERLEAVE_TAPS
+
+    h, w = depth.shape
+    j, i = np.meshgrid(np.arange(w), np.arange(h))
+    surf = twins.has_surface(depth)
+    record = [(twins.DEPTH, np.ones_like(surf), j, i)]
+    for t in range(len(DEINTERLEAVE_TAPS)):
+        offset = t - len(DEINTERLEAVE_TAPS) // 2
+        qx, qy = (j + offset, i) if axis == "rows" else (j, i + offset)
+        inside = surf & (qx >= 0) & (qx < w) & (qy >= 0) & (qy < h)
+        d_q = depth[np.clip(qy, 0, h - 1), np.clip(qx, 0, w - 1)]
+        record += [(twins.DEPTH, inside, qx, qy), (twins.AO, inside & twins.has_surface(d_q), qx, qy)]
+    return record
+
+
+@pytest.mark.parametrize("scene", SCENES)
+@pytest.mark.parametrize("local_size", [(8, 8), (16, 4)])
+def test_deinterleave_traces(scene, local_size):
+    """IBAO's de-interleaving passes: their traces slot by slot, and rows then columns is the twin's filter."""
+    depth, normals, _ = _inputs(scene, CAMERA)
+    noisy = np.random.default_rng(8).uniform(0, 1, depth.shape).astype(np.float32)
+    noisy[~twins.has_surface(depth)] = 1.0
+    rows = trace_kernel("ibao-deinterleave-rows", depth, CAMERA, normals=normals, ao=noisy, local_size=local_size)
+    _check(rows, _deinterleave_record(noisy, depth, "rows"), CAMERA)
+    columns = trace_kernel("ibao-deinterleave-columns", depth, CAMERA, normals=normals, ao=rows.output,
+                           local_size=local_size)
+    _check(columns, _deinterleave_record(rows.output, depth, "columns"), CAMERA)
+    assert np.array_equal(columns.output, twins.ibao_deinterleave(noisy, depth))
+
+
+def test_deinterleave_defaults_to_the_pipeline():
+    """Without ``ao`` the passes filter what ibao() samples: columns of rows of the raw pass is ibao()'s AO."""
+    depth, normals, _ = _inputs("sphere", CAMERA)
+    columns = trace_kernel("ibao-deinterleave-columns", depth, CAMERA, normals=normals, samples=8)
+    assert np.array_equal(columns.output, ibao_cl.ibao(depth, CAMERA, normals=normals, samples=8))

@@ -10,6 +10,7 @@ import numpy as np
 from . import _checks
 from .camera import Camera
 from .frame import DeviceFrame, upload_frame
+from .tracing import trace_switches
 
 MAX_RADIUS = 8
 
@@ -47,19 +48,16 @@ class BilateralParams:
 
 
 def bilateral_trace_stride(frame: DeviceFrame, params: BilateralParams) -> int:
-    """Trace slots per work-item of the filter: its own texels, then AO and depth (and normal) per neighbour."""
-    reads = 3 if params.normal_power > 0 else 2
-    return 2 + reads * (2 * params.radius + 1) ** 2
+    """Trace slots per work-item of the filter: its own depth (and normal), then depth, AO (and normal) per neighbour."""
+    own, reads = (2, 3) if params.normal_power > 0 else (1, 2)
+    return own + reads * (2 * params.radius + 1) ** 2
 
 
 def enqueue_bilateral(frame: DeviceFrame, params: BilateralParams, ao_in, out, *, trace=None, wait_for=None):
     """Enqueue the filter of device image ``ao_in`` into ``out`` (both pitched like ``frame``)."""
     rt = frame.runtime
     defines = frame.defines("bilateral", RADIUS=params.radius, NORMAL_POWER=params.normal_power)
-    trace_args = ()
-    if trace is not None:
-        defines.update(IBAO_TRACE=1, TRACE_STRIDE=bilateral_trace_stride(frame, params))
-        trace_args = (trace,)
+    trace_args = trace_switches(defines, trace, bilateral_trace_stride(frame, params))
     kernel = rt.kernel("bilateral.cl", "bilateral", defines)
     weights = rt.constant("bilateral:spatial", spatial_weights(params.radius, params.sigma))
     s = frame.shape

@@ -14,6 +14,12 @@ import numpy as np
 from . import _checks
 from .camera import Camera
 from .runtime import LaunchShape, Runtime, get_runtime
+from .tracing import trace_switches
+
+#: Trace slots per work-item of kernels/normals.cl: reconstruct_normals (depth, 4 neighbours), pack_normals
+#: (depth, the given normal's 3 components).
+RECONSTRUCT_TRACE_STRIDE = 5
+PACK_TRACE_STRIDE = 4
 
 
 @dataclass
@@ -106,9 +112,8 @@ def enqueue_normals(frame: DeviceFrame, normals: np.ndarray | None, *, tag: str 
     """Fill ``frame.normals`` (or ``out``): pack the given normals or reconstruct them from depth."""
     rt = frame.runtime
     target = frame.normals if out is None else out
-    extra = {} if trace is None else {"IBAO_TRACE": 1, "TRACE_STRIDE": 2 if normals is not None else 5}
-    defines = frame.defines("normals", **extra)
-    trace_args = () if trace is None else (trace,)
+    defines = frame.defines("normals")
+    trace_args = trace_switches(defines, trace, PACK_TRACE_STRIDE if normals is not None else RECONSTRUCT_TRACE_STRIDE)
     if normals is None:
         kernel = rt.kernel("normals.cl", "reconstruct_normals", defines)
         args = (frame.depth, target)

@@ -18,6 +18,7 @@ from .bilateral import BilateralParams, run_filtered
 from .camera import Camera
 from .errors import InputError
 from .frame import DeviceFrame
+from .tracing import trace_switches
 
 MAX_SAMPLES = 256
 #: Sides of the noise tile the kernels accept (Bayer matrices are powers of two).
@@ -173,10 +174,7 @@ def enqueue_horizon(kernel_name: str, frame: DeviceFrame, params, out, *, trace=
     """Enqueue ``gtao`` or ``vbao`` (kernels/gtao.cl) for ``params`` into device buffer ``out``; returns the event."""
     rt = frame.runtime
     defines = frame.defines(kernel_name, **params.defines())
-    trace_args = ()
-    if trace is not None:
-        defines.update(IBAO_TRACE=1, TRACE_STRIDE=horizon_trace_stride(frame, params))
-        trace_args = (trace,)
+    trace_args = trace_switches(defines, trace, horizon_trace_stride(frame, params))
     kernel = rt.kernel("gtao.cl", kernel_name, defines)
     slices = rt.constant("gtao:slices", slice_directions(params.slices))
     noise = rt.constant("gtao:noise", noise_tile(params.tile, params.slices))

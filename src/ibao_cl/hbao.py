@@ -12,6 +12,7 @@ from . import _checks
 from .bilateral import BilateralParams, run_filtered
 from .camera import Camera
 from .frame import DeviceFrame
+from .tracing import trace_switches
 
 MAX_SAMPLES = 256
 MAX_DIRECTIONS = 64
@@ -128,10 +129,7 @@ def enqueue_hbao(frame: DeviceFrame, params: HBAOParams, out, *, trace=None, wai
     """Enqueue the raw HBAO kernel on ``frame`` writing into device buffer ``out``; returns the event."""
     rt = frame.runtime
     defines = frame.defines("hbao", **params.defines())
-    trace_args = ()
-    if trace is not None:
-        defines.update(IBAO_TRACE=1, TRACE_STRIDE=hbao_trace_stride(frame, params))
-        trace_args = (trace,)
+    trace_args = trace_switches(defines, trace, hbao_trace_stride(frame, params))
     kernel = rt.kernel("hbao.cl", "hbao", defines)
     directions = rt.constant("hbao:directions", direction_table(params.directions))
     noise = rt.constant("hbao:noise", noise_tile(params.tile, params.directions, params.seed))

@@ -11,6 +11,7 @@ from . import _checks
 from .camera import Camera
 from .errors import InputError
 from .frame import DeviceFrame, upload_frame
+from .tracing import trace_switches
 
 MAX_SAMPLES = 256
 #: Emitter terms of kernels/ibao.cl (IBAO_EMITTER) and ways of combining samples.
@@ -193,6 +194,14 @@ class IBAOParams:
         }
 
 
+#: Trace slots per work-item of ``ibao_surfels`` (its depth and normal) and of each
+#: de-interleaving pass (its depth, then depth and AO per tap): kernels/ibao.cl.
+SURFELS_TRACE_STRIDE = 2
+DEINTERLEAVE_TRACE_STRIDE = 1 + 2 * len(DEINTERLEAVE_TAPS)
+#: The de-interleaving passes in order (kernels ``ibao_deinterleave_rows`` / ``_columns``).
+DEINTERLEAVE_AXES = ("rows", "columns")
+
+
 def enqueue_surfels(frame: DeviceFrame, params: IBAOParams, surfels, *, trace=None, wait_for=None):
     """Enqueue ``ibao_surfels``: each texel's (depth, world area per pixel) into ``surfels``.
 
@@ -200,10 +209,7 @@ def enqueue_surfels(frame: DeviceFrame, params: IBAOParams, surfels, *, trace=No
     """
     rt = frame.runtime
     defines = frame.defines("ibao", **params.defines())
-    trace_args = ()
-    if trace is not None:
-        defines.update(IBAO_TRACE=1, TRACE_STRIDE=2)
-        trace_args = (trace,)
+    trace_args = trace_switches(defines, trace, SURFELS_TRACE_STRIDE)
     kernel = rt.kernel("ibao.cl", "ibao_surfels", defines)
     return rt.run(
         kernel, frame.ndrange("ibao"), frame.depth, frame.normals, surfels, *frame.camera_args(), *trace_args,
@@ -245,25 +251,27 @@ def tile_apron(frame: DeviceFrame, params: IBAOParams, tile: bool | None = None)
 
 
 def ibao_trace_stride(frame: DeviceFrame, params: IBAOParams, tile: bool | None = None) -> int:
-    """Trace slots per work-item of the ``ibao`` kernel (the most fetches one may make)."""
+    """Trace slots per work-item of the ``ibao`` kernel: its surfel and normal, then per sample (or per tile
+    texel it copies) the surfel and, unless the emitter is "solid", the normal (kernels/ibao.cl)."""
     apron = tile_apron(frame, params, tile)
+    reads = 1 if params.emitter == "solid" else 2
     if not apron:
-        return 2 + 2 * params.samples
+        return 2 + reads * params.samples
     group_w, group_h = frame.ndrange("ibao")[1]
     texels = (group_w + 2 * apron) * (group_h + 2 * apron)
-    return 2 + 2 * -(-texels // (group_w * group_h))
+    return 2 + reads * -(-texels // (group_w * group_h))
 
 
 def enqueue_ibao(frame: DeviceFrame, params: IBAOParams, out, *, surfels=None, tile: bool | None = None, trace=None,
-                 wait_for=None):
+                 deinterleave: bool = True, wait_for=None):
     """Enqueue the IBAO pass on ``frame`` into device buffer ``out``; returns the last event.
 
     The pass is two kernels: ``ibao_surfels`` (skipped when ``surfels``, a
     buffer it already filled for this frame, is given) and ``ibao``, plain
     or with its local-memory tile (:func:`tile_apron`); with the interleaved
     pattern a third, the de-interleaving filter (:func:`enqueue_deinterleave`),
-    reads ``ibao``'s output and writes ``out``.  ``trace`` records the
-    ``ibao`` kernel's fetches only.
+    reads ``ibao``'s output and writes ``out`` (``deinterleave=False``: ``ibao``
+    writes ``out`` itself).  ``trace`` records the ``ibao`` kernel's fetches only.
     """
     rt = frame.runtime
     wait = list(wait_for or [])
@@ -275,13 +283,11 @@ def enqueue_ibao(frame: DeviceFrame, params: IBAOParams, out, *, surfels=None, t
     if apron:
         group_w, group_h = frame.ndrange("ibao")[1]
         defines.update(IBAO_LOCAL_TILE=apron, GROUP_W=group_w, GROUP_H=group_h)
-    trace_args = ()
-    if trace is not None:
-        defines.update(IBAO_TRACE=1, TRACE_STRIDE=ibao_trace_stride(frame, params, tile))
-        trace_args = (trace,)
+    trace_args = trace_switches(defines, trace, ibao_trace_stride(frame, params, tile))
     kernel = rt.kernel("ibao.cl", "ibao", defines)
     pattern = rt.constant(f"ibao:pattern:{params.pattern}", params.pattern_table())
-    raw = rt.buffer("ibao:raw", frame.shape.padded_pixels * 4) if params.filtered else out
+    filtered = params.filtered and deinterleave
+    raw = rt.buffer("ibao:raw", frame.shape.padded_pixels * 4) if filtered else out
     power_whole, power_eighths = params.power_parts
     sampled = rt.run(
         kernel, frame.ndrange("ibao"),
@@ -291,7 +297,7 @@ def enqueue_ibao(frame: DeviceFrame, params: IBAOParams, out, *, surfels=None, t
         np.int32(power_whole), np.int32(power_eighths), *trace_args,
         wait_for=list(frame.events) + wait,
     )
-    if not params.filtered:
+    if not filtered:
         return sampled
     return enqueue_deinterleave(frame, params, raw, out, wait_for=[sampled])
 
@@ -305,15 +311,24 @@ def enqueue_deinterleave(frame: DeviceFrame, params: IBAOParams, raw, out, *, wa
     :data:`FILTER_DEPTH_TOLERANCE`: on a surface they average the 8 patterns,
     and they never blur across a depth edge.
     """
+    middle = frame.runtime.buffer("ibao:filter", frame.shape.padded_pixels * 4)
+    rows = enqueue_deinterleave_pass(frame, params, "rows", raw, middle, wait_for=wait_for)
+    return enqueue_deinterleave_pass(frame, params, "columns", middle, out, wait_for=[rows])
+
+
+def enqueue_deinterleave_pass(frame: DeviceFrame, params: IBAOParams, axis: str, ao_in, out, *, trace=None,
+                              wait_for=None):
+    """Enqueue one pass of the de-interleaving filter, ``axis`` "rows" or "columns": ``ao_in`` -> ``out``."""
+    if axis not in DEINTERLEAVE_AXES:
+        raise ValueError(f"axis must be one of {DEINTERLEAVE_AXES}, got {axis!r}")
     rt = frame.runtime
     defines = frame.defines("ibao", **params.defines())
-    middle = rt.buffer("ibao:filter", frame.shape.padded_pixels * 4)
+    trace_args = trace_switches(defines, trace, DEINTERLEAVE_TRACE_STRIDE)
     s = frame.shape
-    args = (np.int32(s.width), np.int32(s.height), np.int32(s.pitch), np.float32(FILTER_DEPTH_TOLERANCE))
-    rows = rt.run(rt.kernel("ibao.cl", "ibao_deinterleave_rows", defines), frame.ndrange("ibao"),
-                  raw, frame.depth, middle, *args, wait_for=list(frame.events) + list(wait_for or []))
-    return rt.run(rt.kernel("ibao.cl", "ibao_deinterleave_columns", defines), frame.ndrange("ibao"),
-                  middle, frame.depth, out, *args, wait_for=[rows])
+    return rt.run(rt.kernel("ibao.cl", f"ibao_deinterleave_{axis}", defines), frame.ndrange("ibao"),
+                  ao_in, frame.depth, out, np.int32(s.width), np.int32(s.height), np.int32(s.pitch),
+                  np.float32(FILTER_DEPTH_TOLERANCE), *trace_args,
+                  wait_for=list(frame.events) + list(wait_for or []))
 
 
 def ibao(

@@ -12,7 +12,7 @@ One vocabulary everywhere (commands, files, JSON):
   alone), ``ibao`` (the surfel prepass then IBAO);
 - a **kernel** is one pass on the device, what the profiler traces:
   ``ssao-raw``, ``bilateral``, ``ibao-surfels``, ``ibao``, ``ibao-tiled``,
-  ``normals``.  A method's ``kernels`` are the passes it enqueues, in order;
+  ``ibao-deinterleave-rows``, ``ibao-deinterleave-columns``, ``normals``.  A method's ``kernels`` are the passes it enqueues, in order;
   its ``main`` kernel is the one that samples the neighbourhood.
 """
 
@@ -24,11 +24,12 @@ from typing import Any, Callable
 import numpy as np
 
 from .bilateral import BilateralParams, bilateral_trace_stride, enqueue_bilateral, enqueue_filtered
-from .ibao import IBAOParams, enqueue_ibao, enqueue_surfels, ibao, ibao_trace_stride
+from .ibao import (DEINTERLEAVE_AXES, DEINTERLEAVE_TRACE_STRIDE, SURFELS_TRACE_STRIDE, IBAOParams,
+                   enqueue_deinterleave_pass, enqueue_ibao, enqueue_surfels, ibao, ibao_trace_stride)
 from .ssao import SSAOParams, enqueue_ssao, ssao, ssao_trace_stride
 from .vbao import VBAOParams, enqueue_vbao, vbao, vbao_trace_stride
 from .errors import InputError, InputTypeError
-from .frame import DeviceFrame, enqueue_normals
+from .frame import RECONSTRUCT_TRACE_STRIDE, DeviceFrame, enqueue_normals
 from .gtao import GTAOParams, enqueue_gtao, gtao, gtao_trace_stride
 from .hbao import HBAOParams, enqueue_hbao, hbao, hbao_trace_stride
 
@@ -138,18 +139,23 @@ def _blur_params(keywords: dict, ignored: tuple[str, ...] = ()) -> BilateralPara
     return BilateralParams.check(**{BLUR_KEYS[k]: v for k, v in picked.items()})
 
 
-def _bilateral_input(frame: DeviceFrame, params, ao):
-    """The filter's input: ``ao`` uploaded, or by default the view's raw SSAO."""
+def _filter_input(tag: str, ao, frame: DeviceFrame, default: Callable[[Any], list]):
+    """A filter's input image and its events: ``ao`` uploaded, or what ``default(buffer)`` enqueues into it."""
     from ._checks import accessibility_image, check_same_shape
 
     rt = frame.runtime
     if ao is None:
-        raw = rt.buffer("kernel:bilateral:in", frame.shape.padded_pixels * 4)
-        return raw, [enqueue_ssao(frame, SSAOParams.check(), raw)]
+        raw = rt.buffer(f"kernel:{tag}:in", frame.shape.padded_pixels * 4)
+        return raw, default(raw)
     ao = accessibility_image(ao, "ao")
     check_same_shape("ao", ao, "depth", (frame.shape.height, frame.shape.width))
-    raw, copied = rt.upload_image("kernel:bilateral:in", ao, frame.shape)
+    raw, copied = rt.upload_image(f"kernel:{tag}:in", ao, frame.shape)
     return raw, [copied]
+
+
+def _bilateral_input(frame: DeviceFrame, params, ao):
+    """The filter's input: ``ao`` uploaded, or by default the view's raw SSAO."""
+    return _filter_input("bilateral", ao, frame, lambda raw: [enqueue_ssao(frame, SSAOParams.check(), raw)])
 
 
 KERNELS["bilateral"] = Kernel(
@@ -253,19 +259,46 @@ def _ibao_kernel(tile: bool) -> Kernel:
     )
 
 
+def _deinterleave_input(axis: str):
+    """The input of de-interleaving pass ``axis``: ``ao`` uploaded, or by default what the passes before it
+    make of the view (IBAO's sampling pass, then for the columns the rows pass)."""
+    def prepare(frame: DeviceFrame, params, ao):
+        def default(raw) -> list:
+            if axis == "rows":
+                return [enqueue_ibao(frame, params, raw, deinterleave=False)]
+            sampled_buf = frame.runtime.buffer("kernel:ibao-deinterleave:sampled", frame.shape.padded_pixels * 4)
+            sampled = enqueue_ibao(frame, params, sampled_buf, deinterleave=False)
+            return [enqueue_deinterleave_pass(frame, params, "rows", sampled_buf, raw, wait_for=[sampled])]
+        return _filter_input(f"ibao-deinterleave-{axis}", ao, frame, default)
+    return prepare
+
+
+def _deinterleave_kernel(axis: str) -> Kernel:
+    return Kernel(
+        f"ibao-deinterleave-{axis}", (4, 4, 4), _ibao_params, lambda frame, p: DEINTERLEAVE_TRACE_STRIDE,
+        lambda frame, p, ao_in, out, trace, wait_for: enqueue_deinterleave_pass(
+            frame, p, axis, ao_in, out, trace=trace, wait_for=wait_for),
+        prepare=_deinterleave_input(axis),
+    )
+
+
+# With the interleaved pattern (the default) ibao() runs the two de-interleaving passes after the sampling pass.
 register(
-    Method("ibao", "IBAO", ibao, ("ibao-surfels", "ibao"), "ibao", _ibao_pipeline, div_sqrt_per_sample=1.0),
-    Kernel("ibao-surfels", (4, 4, 4), _ibao_params, lambda frame, p: 2,
+    Method("ibao", "IBAO", ibao,
+           ("ibao-surfels", "ibao", *(f"ibao-deinterleave-{axis}" for axis in DEINTERLEAVE_AXES)), "ibao",
+           _ibao_pipeline, div_sqrt_per_sample=1.0),
+    Kernel("ibao-surfels", (4, 4, 4), _ibao_params, lambda frame, p: SURFELS_TRACE_STRIDE,
            lambda frame, p, state, out, trace, wait_for: enqueue_surfels(frame, p, out, trace=trace,
                                                                                 wait_for=wait_for),
            output_dtype=np.dtype([("depth", "<f4"), ("area", "<f4")])),
     _ibao_kernel(False),
     _ibao_kernel(True),
+    *(_deinterleave_kernel(axis) for axis in DEINTERLEAVE_AXES),
 )
 
 # The normal reconstruction every method's frame runs when no normals are given.
 KERNELS["normals"] = Kernel(
-    "normals", (4, 4, 4), lambda keywords: None, lambda frame, p: 5,
+    "normals", (4, 4, 4), lambda keywords: None, lambda frame, p: RECONSTRUCT_TRACE_STRIDE,
     lambda frame, p, state, out, trace, wait_for: enqueue_normals(frame, None, trace=trace, out=out,
                                                                   wait_for=wait_for),
     output_dtype=np.dtype(np.uint32), reconstructs_normals=True,

@@ -11,6 +11,7 @@ from . import _checks
 from .bilateral import BilateralParams, run_filtered
 from .camera import Camera
 from .frame import DeviceFrame
+from .tracing import trace_switches
 
 MAX_SAMPLES = 256
 #: Sample directions keep at least this cosine to the tangent plane's normal
@@ -114,10 +115,7 @@ def enqueue_ssao(frame: DeviceFrame, params: SSAOParams, out, *, trace=None, wai
     """Enqueue the raw SSAO kernel on ``frame`` writing into device buffer ``out``; returns the event."""
     rt = frame.runtime
     defines = frame.defines("ssao", NS=params.samples, TILE=params.tile)
-    trace_args = ()
-    if trace is not None:
-        defines.update(IBAO_TRACE=1, TRACE_STRIDE=ssao_trace_stride(frame, params))
-        trace_args = (trace,)
+    trace_args = trace_switches(defines, trace, ssao_trace_stride(frame, params))
     kernel = rt.kernel("ssao.cl", "ssao", defines)
     points = rt.constant("ssao:kernel", hemisphere_kernel(params.samples, params.seed))
     tile = rt.constant("ssao:tile", rotation_tile(params.tile, params.seed))

@@ -2,10 +2,15 @@
 
 A traced launch runs one pixel per work-item (the shape of a GPU dispatch)
 with the modelled GPU's work-group size.  Each work-item writes the texel of
-every fetch it performs, in program order, to its own slots of a trace buffer
-(work-item x fetch index: no atomics, so the trace does not depend on the
-CPU's schedule).  The traced kernel computes the same AO, bit for bit, as the
-untraced one.
+every fetch it performs to its own slots of a trace buffer, fetch k of the
+kernel (its k-th fetch instruction, in program order) at slot k: work-item x
+slot, no atomics, so the trace does not depend on the CPU's schedule, and a
+trace row's ``fetch`` is its instruction -- one *request* of the replay is one
+slot of the lanes of a wavefront that make that fetch.  The traced kernel
+computes the same AO, bit for bit, as the untraced one.  With
+``record_loads`` (a test switch) the kernel's load macros also record every
+global load each work-item executes, in execution order: the tests check that
+the two agree.
 """
 
 from __future__ import annotations
@@ -16,6 +21,7 @@ import numpy as np
 
 from .. import methods
 from ..frame import upload_frame
+from ..tracing import TraceBuffer
 
 #: dtype of a fetch trace: one row per fetch, sorted by (item, fetch).
 TRACE_DTYPE = np.dtype([("item", "<i4"), ("fetch", "<i4"), ("x", "<i4"), ("y", "<i4"), ("buffer", "u1")])
@@ -31,6 +37,9 @@ class TracedRun:
     global_size: tuple[int, int]
     local_size: tuple[int, int]
     texel_bytes: tuple[int, int, int]
+    #: With ``record_loads``: every global load, TRACE_DTYPE rows whose ``fetch`` is the load's position in
+    #: its work-item's execution order; else None.
+    loads: np.ndarray | None = None
 
 
 def decode_trace(slots: np.ndarray, stride: int) -> np.ndarray:
@@ -48,7 +57,7 @@ def decode_trace(slots: np.ndarray, stride: int) -> np.ndarray:
 
 
 def trace_kernel(kernel: str, depth, camera, *, normals=None, ao=None, local_size=(8, 8), device=None, params=None,
-                 **method_params) -> TracedRun:
+                 record_loads: bool = False, **method_params) -> TracedRun:
     """Run one kernel traced and return its fetches and its output.
 
     Parameters
@@ -68,6 +77,10 @@ def trace_kernel(kernel: str, depth, camera, *, normals=None, ao=None, local_siz
     params : optional
         The kernel's already checked parameters (its host module's
         ``*Params``), instead of ``method_params``.
+    record_loads : bool
+        Also return the load record of an ``IBAO_RECORD_LOADS`` build
+        (:attr:`TracedRun.loads`); a work-item with more loads than trace
+        slots shows one load at fetch ``stride``.
     method_params :
         The kernel's parameters (``radius``, ``samples``, ...), as the public
         functions take them.
@@ -81,10 +94,13 @@ def trace_kernel(kernel: str, depth, camera, *, normals=None, ao=None, local_siz
     out = rt.buffer("trace:out", frame.shape.padded_pixels * 8)
     stride = spec.stride(frame, params)
     (global_x, global_y), local = frame.shape.ndrange(1)
-    slots = np.full(global_x * global_y * stride, UNUSED, dtype=np.uint32)
-    trace_buf, copied = rt.upload(f"trace:slots:{stride}", slots)
-    done = spec.enqueue(frame, params, state, out, trace_buf, [copied, *ready])
+    items = global_x * global_y
+    slots = np.full(items * (stride + (stride + 1 if record_loads else 0)), UNUSED, dtype=np.uint32)
+    trace_buf, copied = rt.upload(f"trace:slots:{stride}:{int(record_loads)}", slots)
+    done = spec.enqueue(frame, params, state, out, TraceBuffer(trace_buf, record_loads), [copied, *ready])
     output = rt.download_image(out, frame.shape, spec.output_dtype, wait_for=[done])
     raw = rt.download(trace_buf, slots.shape, np.uint32, wait_for=[done])
-    return TracedRun(decode_trace(raw, stride), output, (global_x, global_y), local, spec.texel_bytes)
+    loads = decode_trace(raw[items * stride:], stride + 1) if record_loads else None
+    return TracedRun(decode_trace(raw[: items * stride], stride), output, (global_x, global_y), local,
+                     spec.texel_bytes, loads)
 
