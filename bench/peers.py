@@ -2,39 +2,55 @@
 
 IBAO should be at least 8x faster than a numba IBAO and 50x than a NumPy
 one, measured in one run.  Both peers here compute what ``kernels/ibao.cl``
-computes for the paper's variant of IBAO -- the surfel prepass, then the
-fixed pattern of one Vogel spiral, Bunnell's form factor, emitter ``solid``,
-``combine="product"``, no final power (:data:`PEER_PARAMS`) -- written for
-their tool:
+computes, for the IBAO that ``ibao_cl.ibao``'s keywords choose (they take
+the same keywords, with the same defaults, and refuse what they do not
+implement: an emitter other than ``"solid"``, ``combine="sum"``, an
+orthographic camera):
+
+- the library's defaults: the surfel prepass, 8 interleaved patterns over a
+  4x4 tile (``interleaved_patterns``, ``TILE_SLOTS``), the disk form factor
+  with the receiver gain 1 / (1 - bias), the final power 1.5 (x sqrt(x)),
+  then the separable depth-aware de-interleaving filter (5 taps along rows,
+  then columns, Tukey's weight of the relative depth step);
+- the paper's variant (:data:`PEER_PARAMS`, the library's defaults until
+  da09283): one fixed Vogel spiral, Bunnell's form factor, a 32 px cap, no
+  power, no filter pass.
+
+Each is written for its tool:
 
 - :func:`ibao_numpy`: float32 arrays, one expression per formula over a
   block of rows at a time (blocks small enough for the CPU's caches), every
-  sample a pass over the block, the blocks shared among a thread pool of one
-  thread per core (NumPy releases the GIL in its loops);
+  sample a pass over the block, then the filter's rows pass on the same
+  block; the blocks shared among a thread pool of one thread per core (NumPy
+  releases the GIL in its loops), then the columns pass, block by block;
 - :func:`ibao_numba`: plain loops compiled by numba with ``parallel=True``
-  (rows spread over the cores with ``prange``) and ``fastmath=True``.
+  (rows spread over the cores with ``prange``) and ``fastmath=True``, one
+  compiled loop per form factor; each row's filter pass along the row right
+  after its samples, then the columns pass, both on images with a border of
+  empty pixels so that their loops have no branches and vectorise.
 
 They take unit view-space normals as floats where the kernels read 16-bit
-octahedral ones (a decode the peers are spared), and a pinhole camera.  The
-algorithm is the kernel's as committed in a160620 (the library's default
-until da09283, which made the interleaved patterns, the disk form factor
-and the final power the defaults and kept this variant selectable):
-``tests/test_peers.py`` checks both peers against ``ibao_cl.ibao`` called
-with :data:`PEER_PARAMS`, on small views -- the NumPy peer gives the
-kernel's bits.
+octahedral ones (a decode the peers are spared), and a pinhole camera.
+``tests/test_peers.py`` checks both peers against ``ibao_cl.ibao`` with the
+defaults and with :data:`PEER_PARAMS`, on small views: the NumPy peer gives
+the kernel's bits (the same float32 operations in the same order), the
+numba peer agrees to a few float32 ulps (fastmath reorders).
 
 ``python bench/peers.py [--size 1280x720] [--samples 16] [--repeats 7] [--json out.json]``
 renders the nave's G-buffer (Embree) and times, in interleaved rounds after
-warm-up: the device time of IBAO as the peers compute it (``ibao``) and with
-the library's defaults (``ibao defaults``), ``ssao`` (SSAO + bilateral),
-``ssao-raw`` and the bilateral pass alone (OpenCL events), the wall time of
-the ``ibao_cl.ibao`` call (the peers' variant), and the wall time of each
-peer; medians, with the ratios of the peers to IBAO.
+warm-up, for each of :data:`VARIANTS` (the defaults and the paper's): the
+device time of IBAO (surfels, kernel and, for the defaults, the two filter
+passes; OpenCL events), the wall time of the ``ibao_cl.ibao`` call, and the
+wall time of each peer (NumPy in the first ``--numpy-repeats`` rounds only);
+and, as the baseline, the device time of ``ssao`` (SSAO + bilateral),
+``ssao-raw`` and the bilateral pass alone.  It prints medians and the ratios
+of the peers to IBAO for each variant.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import time
@@ -42,26 +58,70 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
+from ibao_cl.ibao import (DEINTERLEAVE_TAPS, FILTER_DEPTH_TOLERANCE, TILE_SLOTS, IBAOParams, disk_pattern,
+                         interleaved_table)
+
 F = np.float32
-#: The kernel's constants (kernels/ibao.cl, 3364d4b): receiver gain, smallest view cosine of a surfel, fade width.
-RECEIVER_GAIN, MIN_VIEW_COSINE, FADE_WIDTH = 2.0, 0.2, 0.05
-#: The IBAO the peers implement, as ibao_cl.ibao's keywords (radius and samples free): the library's defaults until
-#: da09283, the paper's variant since.  A library older than da09283 has only the first five (and the rest fixed).
+#: The kernel's constants (kernels/ibao.cl): smallest view cosine of a surfel, fade width.
+MIN_VIEW_COSINE, FADE_WIDTH = 0.2, 0.05
+#: The paper's variant of IBAO as ibao_cl.ibao's keywords (radius and samples free): the library's defaults until
+#: da09283.
 PEER_PARAMS = {"max_radius_px": 32.0, "bias": 0.05, "strength": 1.0, "emitter": "solid", "combine": "product",
                "form_factor": "bunnell", "pattern": "fixed", "power": 1.0}
-#: Rows per block of the NumPy peer: 1280 x 16 float32 = 80 KiB per array, a few dozen arrays in the L2 cache.
+#: The variants that ``python bench/peers.py`` measures: the library's defaults, and the paper's.
+VARIANTS = {"defaults": {}, "paper": PEER_PARAMS}
+#: Rows per block of the NumPy peer: 1280 x 16 float32 = 80 KiB per array, a few dozen arrays in the L2 cache;
+#: a multiple of the interleaved tile's 4 rows, so that every block starts on a tile row 0.
 BLOCK_ROWS = 16
+#: The side of the interleaved patterns' tile: pixel (i, j) takes pattern TILE_SLOTS[i % TILE, j % TILE].
+TILE = TILE_SLOTS.shape[0]
+#: The border of empty pixels around the numba peer's images: its filter reads every tap unchecked.
+PAD = len(DEINTERLEAVE_TAPS) // 2
 
 
-def _pattern(samples: int) -> np.ndarray:
-    from ibao_cl.ibao import disk_pattern
+def peer_params(**keywords):
+    """ibao_cl.ibao's keywords (its defaults where absent), checked by the library: the IBAO a peer computes.
 
-    return np.asarray(disk_pattern(samples), dtype=F)
+    The peers implement the emitter ``"solid"``, ``combine="product"`` and the pinhole camera only.
+    """
+    params = IBAOParams.check(**keywords)
+    if params.emitter != "solid" or params.combine != "product":
+        raise ValueError('the peers implement emitter="solid" and combine="product" only')
+    return params
+
+
+def _offset_table(params) -> np.ndarray:
+    """Sample offsets, ``(4, N, 8)`` float32 in the kernel's interleaved layout (``interleaved_table``).
+
+    Row ``[i % 4, k]`` holds sample k's x offsets of the tile's columns ``j % 4``, then their y offsets;
+    the fixed pattern is the same table with every column's offsets the pattern's.
+    """
+    if params.filtered:
+        return np.asarray(interleaved_table(params.samples), F)
+    fixed = np.repeat(np.asarray(disk_pattern(params.samples), F), TILE, axis=1)  # (N, 8): x x x x y y y y
+    return np.ascontiguousarray(np.broadcast_to(fixed, (TILE, *fixed.shape)))
 
 
 def _check_camera(camera) -> None:
     if camera.is_orthographic:
         raise ValueError("the peers implement the pinhole camera only")
+
+
+def _power_eighths(x, whole, eighths):
+    """``x ** (whole + eighths / 8)`` as ``v_power_eighths`` (kernels/common.h) computes it: x to the whole part by
+    products from 1, times x^(1/2), x^(1/4), x^(1/8) (each the square root of the one before) as the eighths' bits
+    say; the roots no bit asks for are skipped.  On NumPy arrays, or numba's float32 scalars."""
+    result = F(1)
+    for _ in range(whole):
+        result = result * x
+    root = x
+    for bit in (4, 2, 1):
+        if not eighths & (2 * bit - 1):  # no root left to multiply by
+            break
+        root = np.sqrt(root)
+        if eighths & bit:
+            result = result * root
+    return result
 
 
 # ---- NumPy -------------------------------------------------------------------------------------------------------
@@ -84,17 +144,27 @@ def _surfels_numpy(depth, normals, camera):
     return np.where(surf, d, F(0)), np.where(surf, area, F(0))
 
 
-def _ibao_block_numpy(i0, i1, sd, sa, normals, camera, pattern, radius, max_radius_px, bias, strength, out):
-    """IBAO of rows [i0, i1) into ``out``: every sample one pass of float32 array expressions over the block."""
-    with np.errstate(all="ignore"):  # per thread: lanes that do not use their sample compute what is discarded
-        _ibao_block(i0, i1, sd, sa, normals, camera, pattern, radius, max_radius_px, bias, strength, out)
+def _block_offsets(params, w):
+    """Per sample, the (x, y) offsets of the pixels of a block: ``(1, 1)`` arrays for the fixed pattern (one
+    offset for all), ``(BLOCK_ROWS, w)`` for the interleaved one (blocks start on a tile row 0)."""
+    table = _offset_table(params)
+    if not params.filtered:
+        return [(table[0, k, :1].reshape(1, 1), table[0, k, TILE:TILE + 1].reshape(1, 1))
+                for k in range(params.samples)]
+    a = (np.arange(BLOCK_ROWS) % TILE)[:, None]
+    b = (np.arange(w) % TILE)[None, :]
+    return [(np.ascontiguousarray(table[a, k, b]), np.ascontiguousarray(table[a, k, TILE + b]))
+            for k in range(params.samples)]
 
 
-def _ibao_block(i0, i1, sd, sa, normals, camera, pattern, radius, max_radius_px, bias, strength, out):
+def _ibao_block(i0, i1, sd, sa, normals, camera, params, offsets, raw):
+    """The sampling pass of rows [i0, i1) into ``raw``: every sample one pass of float32 array expressions over the
+    block, in the kernel's order of operations (lanes that do not use their sample compute what is discarded)."""
     fx, fy, cx, cy = (F(getattr(camera, k)) for k in ("fx", "fy", "cx", "cy"))
     inv_fx, inv_fy = F(1) / fx, F(1) / fy
     h, w = sd.shape
-    radius, bias, strength = F(radius), F(bias), F(strength)
+    radius, bias, strength, gain = F(params.radius), F(params.bias), F(params.strength), F(params.gain)
+    disk = params.form_factor == "disk"
     j = np.arange(w, dtype=np.int32)[None, :]
     i = np.arange(i0, i1, dtype=np.int32)[:, None]
     u, v = j.astype(F) + F(0.5), i.astype(F) + F(0.5)
@@ -104,19 +174,19 @@ def _ibao_block(i0, i1, sd, sa, normals, camera, pattern, radius, max_radius_px,
     surf = d_raw > 0
     d = np.where(surf, d_raw, F(1))
     px, py = (u - cx) * d * inv_fx, (cy - v) * d * inv_fy
-    r_px = np.minimum(radius * (fy / d), F(max_radius_px))
-    share = r_px * r_px / F(len(pattern))
-    gain = F(RECEIVER_GAIN)
+    r_px = np.minimum(radius * (fy / d), F(params.max_radius_px))
+    share = r_px * r_px / F(params.samples)
     gx, gy, gz = (gain * normals[i0:i1, :, k] for k in range(3))
     gain_bias = gain * bias
     inv_fade = F(1) / (F(FADE_WIDTH) * radius)
     fade_at = radius * inv_fade
     open_ = np.ones(d.shape, F)
     shape = d.shape
-    qxf, qyf, tx, ty, tz, dist2, dist, reach, t = (np.empty(shape, F) for _ in range(9))
-    for ox, oy in pattern:
-        np.floor(u + r_px * ox, out=qxf)
-        np.floor(v + r_px * oy, out=qyf)
+    qxf, qyf, tx, ty, tz, dist2, dist, spread, t = (np.empty(shape, F) for _ in range(9))
+    rows = i1 - i0
+    for ox, oy in offsets:
+        np.floor(u + r_px * ox[:rows], out=qxf)
+        np.floor(v + r_px * oy[:rows], out=qyf)
         qx, qy = qxf.astype(np.int32), qyf.astype(np.int32)
         inside = surf & (qx >= 0) & (qx < w) & (qy >= 0) & (qy < h) & ((qx != j) | (qy != i))
         index = np.where(inside, qy * w + qx, own)
@@ -130,10 +200,16 @@ def _ibao_block(i0, i1, sd, sa, normals, camera, pattern, radius, max_radius_px,
         dist2 += ty * ty
         dist2 += tz * tz
         np.sqrt(dist2, out=dist)
-        np.sqrt(dist2 + share * a_q, out=reach)
-        inv = F(1) / (dist * reach)
-        inv_dist = reach * inv
-        occ = F(1) - dist2 * inv  # Bunnell's solid-angle term
+        area_pi = share * a_q
+        if disk:  # A / (pi |v|^2 + A) = (A/pi) / (|v|^2 + A/pi)
+            np.add(dist2, area_pi, out=spread)
+            inv = F(1) / (dist * spread)
+            occ = area_pi * dist * inv
+        else:  # Bunnell's 1 - |v| / sqrt(|v|^2 + A/pi)
+            np.sqrt(dist2 + area_pi, out=spread)
+            inv = F(1) / (dist * spread)
+            occ = F(1) - dist2 * inv
+        inv_dist = spread * inv
         np.multiply(gx, tx, out=t)
         t += gy * ty
         t += gz * tz
@@ -145,23 +221,82 @@ def _ibao_block(i0, i1, sd, sa, normals, camera, pattern, radius, max_radius_px,
         occ *= np.clip(t, F(0), F(1), out=t)  # fade
         occ[~use] = F(0)
         open_ *= F(1) - occ
-    out[i0:i1] = np.where(surf, np.clip(F(1) - strength * (F(1) - open_), F(0), F(1)), F(1))
+    whole, eighths = params.power_parts
+    x = np.clip(F(1) - strength * (F(1) - open_), F(0), F(1))
+    raw[i0:i1] = np.where(surf, _power_eighths(x, whole, eighths), F(1))
 
 
-def ibao_numpy(depth, camera, normals, *, radius=1.0, samples=16, max_radius_px=32.0, bias=0.05, strength=1.0,
-               threads=None) -> np.ndarray:
-    """IBAO of a depth map in vectorised NumPy (the kernel's algorithm), blocks of rows over a thread pool."""
+def _deinterleave_block(i0, i1, axis, sd, src, out):
+    """One pass of the de-interleaving filter over rows [i0, i1) of ``src`` into ``out``: taps along the row
+    (``axis`` 1, ``ibao_deinterleave_rows``) or the column (0, ``_columns``).
+
+    Taps outside the image are left out (the kernel adds zeros: the same sums).  The depth is the surfels'
+    (0 where there is no surface), where the kernel reads the depth map and masks such taps: at depth 0 the
+    relative step is 1 / FILTER_DEPTH_TOLERANCE = 10 and Tukey's weight 0, the same zero weight.
+    """
+    h, w = sd.shape
+    d_raw = sd[i0:i1]
+    surf = d_raw > 0
+    d = np.where(surf, d_raw, F(1))
+    inv_tolerance = F(1) / (d * F(FILTER_DEPTH_TOLERANCE))
+    weight_sum = np.zeros(d.shape, F)
+    value_sum = np.zeros(d.shape, F)
+    half = len(DEINTERLEAVE_TAPS) // 2
+    for t, tap in enumerate(DEINTERLEAVE_TAPS):
+        dq = t - half
+        if axis == 1:
+            lo, hi = max(0, -dq), min(w, w - dq)
+            at, there = np.s_[:, lo:hi], np.s_[i0:i1, lo + dq:hi + dq]
+        else:
+            lo, hi = max(i0, -dq), min(i1, h - dq)
+            at, there = np.s_[lo - i0:hi - i0], np.s_[lo + dq:hi + dq]
+        x = np.abs(sd[there] - d[at])
+        x *= inv_tolerance[at]
+        np.minimum(x, F(1), out=x)  # Tukey's weight: (1 - x^2)^2 for x < 1, and at x = 1 exactly 0
+        weight = F(1) - x * x
+        weight *= weight
+        if tap != 1:  # (w * 1 = w)
+            weight *= F(tap)
+        weight_sum[at] += weight
+        weight *= src[there]
+        value_sum[at] += weight
+    out[i0:i1] = np.where(surf, value_sum / np.where(surf, weight_sum, F(1)), F(1))
+
+
+def _numpy_blocks(pool, h, work):
+    """Run ``work(i0, i1)`` on every block of rows, on the pool; returns when all are done."""
+    def run(i0):
+        with np.errstate(all="ignore"):  # per thread
+            work(i0, min(i0 + BLOCK_ROWS, h))
+
+    list(pool.map(run, range(0, h, BLOCK_ROWS)))
+
+
+def ibao_numpy(depth, camera, normals, *, threads=None, **keywords) -> np.ndarray:
+    """IBAO of a depth map in vectorised NumPy (the kernel's algorithm), blocks of rows over a thread pool.
+
+    ``keywords`` are ibao_cl.ibao's (its defaults where absent; :func:`peer_params`): the sampling pass and
+    the de-interleaving filter's rows pass block by block, then its columns pass.
+    """
     _check_camera(camera)
+    params = peer_params(**keywords)
     depth = np.asarray(depth, F)
     normals = np.asarray(normals, F)
-    pattern = _pattern(samples)
     sd, sa = _surfels_numpy(depth, normals, camera)
-    out = np.empty(depth.shape, F)
+    offsets = _block_offsets(params, depth.shape[1])
+    raw = np.empty(depth.shape, F)
+    rows, out = (np.empty(depth.shape, F), np.empty(depth.shape, F)) if params.filtered else (None, raw)
+
+    def sample(i0, i1):
+        _ibao_block(i0, i1, sd, sa, normals, camera, params, offsets, raw)
+        if params.filtered:  # the rows pass needs only the block's rows
+            _deinterleave_block(i0, i1, 1, sd, raw, rows)
+
     h = depth.shape[0]
-    blocks = [(i0, min(i0 + BLOCK_ROWS, h)) for i0 in range(0, h, BLOCK_ROWS)]
-    with np.errstate(all="ignore"), ThreadPoolExecutor(threads or os.cpu_count() or 1) as pool:
-        list(pool.map(lambda b: _ibao_block_numpy(b[0], b[1], sd, sa, normals, camera, pattern, radius,
-                                                  max_radius_px, bias, strength, out), blocks))
+    with ThreadPoolExecutor(threads or os.cpu_count() or 1) as pool:
+        _numpy_blocks(pool, h, sample)
+        if params.filtered:  # the columns pass, once every block's rows pass is done
+            _numpy_blocks(pool, h, lambda i0, i1: _deinterleave_block(i0, i1, 0, sd, rows, out))
     return out
 
 
@@ -174,13 +309,14 @@ except ImportError:  # pragma: no cover - the NumPy peer still runs
 
 
 def _numba_kernels():
-    """The numba peer's two loops (numba compiles them on first use and caches them)."""
+    """The numba peer's loops (numba compiles them on first use and caches them)."""
     if numba is None:
         raise ImportError('the numba peer needs numba: pip install "ibao_cl[bench]"')
-    return _surfels_numba, _ibao_numba
+    return _surfels_numba, _ibao_numba, _columns_numba
 
 
 if numba is not None:
+    _power_numba = numba.njit(inline="always", fastmath=True)(_power_eighths)
 
     @numba.njit(parallel=True, fastmath=True, cache=True)
     def _surfels_numba(depth, normals, fx, fy, cx, cy, sd, sa):
@@ -201,85 +337,145 @@ if numba is not None:
                     sd[i, j] = 0
                     sa[i, j] = 0
 
+    @numba.njit(inline="always", fastmath=True)
+    def _filter_pixel(src, sd, i, j, di, dj):
+        """The de-interleaving filter of padded ``src`` at padded (i, j), its taps along (di, dj).
+
+        No branches (the loop over a row vectorises): a tap on the border, or on no surface, has depth 0, a
+        relative step 1 / FILTER_DEPTH_TOLERANCE and Tukey's weight 0.
+        """
+        d = sd[i, j]
+        surf = d > 0
+        d = d if surf else np.float32(1)
+        inv_tolerance = np.float32(1) / (d * np.float32(FILTER_DEPTH_TOLERANCE))
+        weight_sum, value_sum = np.float32(0), np.float32(0)
+        for t in range(2 * PAD + 1):
+            qi, qj = i + (t - PAD) * di, j + (t - PAD) * dj
+            x = abs(sd[qi, qj] - d) * inv_tolerance
+            tukey = np.float32(1) - x * x
+            weight = np.float32(DEINTERLEAVE_TAPS[t]) * (tukey * tukey) if x < 1 else np.float32(0)
+            weight_sum += weight
+            value_sum += weight * src[qi, qj]
+        return value_sum / weight_sum if surf else np.float32(1)  # on a surface the centre weighs 1
+
+    def _numba_sampler(disk: bool):
+        """The sampling loop with its form factor fixed at compile time (numba folds the constant ``disk``)."""
+
+        @numba.njit(parallel=True, fastmath=True, cache=True)
+        def sample(sd, sa, normals, table, fx, fy, cx, cy, radius, max_radius_px, bias, strength, gain,
+                   whole, eighths, filtered, raw_padded, rows_padded):
+            """The sampling pass into ``raw_padded``; ``filtered``: each row's filter pass too, into ``rows_padded``
+            (``sd`` and those two padded by PAD)."""
+            h, w = sa.shape
+            ns = table.shape[1]
+            inv_fx, inv_fy = np.float32(1) / fx, np.float32(1) / fy
+            gain_bias = gain * bias
+            inv_fade = np.float32(1) / (np.float32(FADE_WIDTH) * radius)
+            fade_at = radius * inv_fade
+            one, zero = np.float32(1), np.float32(0)
+            for i in numba.prange(h):
+                v = np.float32(i) + np.float32(0.5)
+                offsets = table[i % TILE]
+                for j in range(w):
+                    d = sd[PAD + i, PAD + j]
+                    if not d > 0:
+                        raw_padded[PAD + i, PAD + j] = one
+                        continue
+                    b = j % TILE
+                    u = np.float32(j) + np.float32(0.5)
+                    px, py = (u - cx) * d * inv_fx, (cy - v) * d * inv_fy
+                    r_px = min(radius * (fy / d), max_radius_px)
+                    share = r_px * r_px / np.float32(ns)
+                    gx, gy, gz = gain * normals[i, j, 0], gain * normals[i, j, 1], gain * normals[i, j, 2]
+                    open_ = one
+                    for k in range(ns):
+                        qxf = np.floor(u + r_px * offsets[k, b])
+                        qyf = np.floor(v + r_px * offsets[k, TILE + b])
+                        qx, qy = int(qxf), int(qyf)
+                        if qx < 0 or qx >= w or qy < 0 or qy >= h or (qx == j and qy == i):
+                            continue
+                        d_q = sd[PAD + qy, PAD + qx]
+                        if not d_q > 0:
+                            continue
+                        tx = (qxf + np.float32(0.5) - cx) * d_q * inv_fx - px
+                        ty = (cy - (qyf + np.float32(0.5))) * d_q * inv_fy - py
+                        tz = d - d_q
+                        dist2 = tx * tx + ty * ty + tz * tz
+                        dist = np.sqrt(dist2)
+                        area_pi = share * sa[qy, qx]
+                        if disk:  # A / (pi |v|^2 + A)
+                            spread = dist2 + area_pi
+                            inv = one / (dist * spread)
+                            solid = area_pi * dist * inv
+                        else:  # Bunnell's 1 - 1 / sqrt(1 + A / (pi |v|^2))
+                            spread = np.sqrt(dist2 + area_pi)
+                            inv = one / (dist * spread)
+                            solid = one - dist2 * inv
+                        receiver = min(max((gx * tx + gy * ty + gz * tz) * (spread * inv) - gain_bias, zero), one)
+                        fade = min(max(fade_at - dist * inv_fade, zero), one)
+                        open_ *= one - solid * receiver * fade
+                    x = min(max(one - strength * (one - open_), zero), one)
+                    raw_padded[PAD + i, PAD + j] = _power_numba(x, whole, eighths)
+                if filtered:  # the filter's rows pass reads this row only
+                    for j in range(PAD, PAD + w):
+                        rows_padded[PAD + i, j] = _filter_pixel(raw_padded, sd, PAD + i, j, 0, 1)
+
+        return sample
+
+    #: The sampling loop per form factor (each compiled on first use).
+    _ibao_numba = {form: _numba_sampler(form == "disk") for form in ("bunnell", "disk")}
+
     @numba.njit(parallel=True, fastmath=True, cache=True)
-    def _ibao_numba(sd, sa, normals, pattern, fx, fy, cx, cy, radius, max_radius_px, bias, strength, out):
-        h, w = sd.shape
-        ns = pattern.shape[0]
-        inv_fx, inv_fy = np.float32(1) / fx, np.float32(1) / fy
-        gain = np.float32(RECEIVER_GAIN)
-        gain_bias = gain * bias
-        inv_fade = np.float32(1) / (np.float32(FADE_WIDTH) * radius)
-        fade_at = radius * inv_fade
-        one, zero = np.float32(1), np.float32(0)
+    def _columns_numba(src_padded, sd_padded, out):
+        h, w = out.shape
         for i in numba.prange(h):
-            v = np.float32(i) + np.float32(0.5)
             for j in range(w):
-                d = sd[i, j]
-                if not d > 0:
-                    out[i, j] = one
-                    continue
-                u = np.float32(j) + np.float32(0.5)
-                px, py = (u - cx) * d * inv_fx, (cy - v) * d * inv_fy
-                r_px = min(radius * (fy / d), max_radius_px)
-                share = r_px * r_px / np.float32(ns)
-                gx, gy, gz = gain * normals[i, j, 0], gain * normals[i, j, 1], gain * normals[i, j, 2]
-                open_ = one
-                for k in range(ns):
-                    qxf = np.floor(u + r_px * pattern[k, 0])
-                    qyf = np.floor(v + r_px * pattern[k, 1])
-                    qx, qy = int(qxf), int(qyf)
-                    if qx < 0 or qx >= w or qy < 0 or qy >= h or (qx == j and qy == i):
-                        continue
-                    d_q = sd[qy, qx]
-                    if not d_q > 0:
-                        continue
-                    tx = (qxf + np.float32(0.5) - cx) * d_q * inv_fx - px
-                    ty = (cy - (qyf + np.float32(0.5))) * d_q * inv_fy - py
-                    tz = d - d_q
-                    dist2 = tx * tx + ty * ty + tz * tz
-                    dist = np.sqrt(dist2)
-                    reach = np.sqrt(dist2 + share * sa[qy, qx])
-                    inv = one / (dist * reach)
-                    solid = one - dist2 * inv
-                    receiver = min(max((gx * tx + gy * ty + gz * tz) * (reach * inv) - gain_bias, zero), one)
-                    fade = min(max(fade_at - dist * inv_fade, zero), one)
-                    open_ *= one - solid * receiver * fade
-                out[i, j] = min(max(one - strength * (one - open_), zero), one)
+                out[i, j] = _filter_pixel(src_padded, sd_padded, PAD + i, PAD + j, 1, 0)
 
 
-def ibao_numba(depth, camera, normals, *, radius=1.0, samples=16, max_radius_px=32.0, bias=0.05,
-               strength=1.0) -> np.ndarray:
-    """IBAO of a depth map in numba (``parallel=True, fastmath=True``), the kernel's algorithm."""
+def ibao_numba(depth, camera, normals, **keywords) -> np.ndarray:
+    """IBAO of a depth map in numba (``parallel=True, fastmath=True``), the kernel's algorithm.
+
+    ``keywords`` are ibao_cl.ibao's (its defaults where absent; :func:`peer_params`).
+    """
     _check_camera(camera)
-    surfels, kernel = _numba_kernels()
+    params = peer_params(**keywords)
+    surfels, kernel, columns = _numba_kernels()
     depth = np.asarray(depth, F)
     with np.errstate(invalid="ignore"):
         depth = np.where((depth > 0) & (depth < np.inf), depth, F(0))
     normals = np.ascontiguousarray(normals, F)
     cam = tuple(F(getattr(camera, k)) for k in ("fx", "fy", "cx", "cy"))
-    sd, sa, out = (np.empty(depth.shape, F) for _ in range(3))
-    surfels(depth, normals, *cam, sd, sa)
-    kernel(sd, sa, normals, _pattern(samples), *cam, F(radius), F(max_radius_px), F(bias), F(strength), out)
+    h, w = depth.shape
+    sd_padded, raw_padded, rows_padded = (np.zeros((h + 2 * PAD, w + 2 * PAD), F) for _ in range(3))
+    inner = np.s_[PAD:PAD + h, PAD:PAD + w]
+    sa = np.empty(depth.shape, F)
+    surfels(depth, normals, *cam, sd_padded[inner], sa)
+    kernel[params.form_factor](sd_padded, sa, normals, _offset_table(params), *cam, F(params.radius),
+                               F(params.max_radius_px), F(params.bias), F(params.strength), F(params.gain),
+                               *params.power_parts, params.filtered, raw_padded, rows_padded)
+    if not params.filtered:
+        return np.ascontiguousarray(raw_padded[inner])
+    out = np.empty(depth.shape, F)
+    columns(rows_padded, sd_padded, out)
     return out
 
 
 # ---- the measurement ---------------------------------------------------------------------------------------------
 
 
-def library_keywords() -> dict:
-    """:data:`PEER_PARAMS` as this ibao_cl.ibao takes them (older releases lack the keywords of their fixed choices)."""
-    import inspect
-
-    import ibao_cl
-
-    accepted = inspect.signature(ibao_cl.ibao).parameters
-    return {k: v for k, v in PEER_PARAMS.items() if k in accepted}
+def _timed_ms(run) -> float:
+    start = time.perf_counter()
+    run()
+    return (time.perf_counter() - start) * 1e3
 
 
 def measure(size=(1280, 720), samples=16, repeats=7, numpy_repeats=3, device=None) -> dict:
-    """Median times (ms) of the device kernels, the library call and the peers on the nave; and their ratios."""
+    """Median times (ms) of the device kernels, the library calls and the peers on the nave, for each of
+    :data:`VARIANTS`; and their ratios."""
     import ibao_cl
     from ibao_cl import methods as registry
+    from ibao_cl.bilateral import BilateralParams, enqueue_bilateral
     from ibao_cl.frame import upload_frame
     from ibao_cl.gbuffer import render_gbuffer
     from ibao_cl.runtime import get_runtime
@@ -295,51 +491,45 @@ def measure(size=(1280, 720), samples=16, repeats=7, numpy_repeats=3, device=Non
     rt = get_runtime(device)
     frame = upload_frame(gb.depth, camera, gb.normals, device=rt, tag="peers")
     keywords = {"radius": radius, "samples": samples}
-    variant = {**keywords, **library_keywords()}
+    variants = {name: {**keywords, **given} for name, given in VARIANTS.items()}
     device_runs = {}
-    for name, method, given in (("ibao", "ibao", variant), ("ibao defaults", "ibao", keywords),
-                                ("ssao", "ssao", keywords), ("ssao-raw", "ssao-raw", keywords)):
+    for name, method, given in ([(f"ibao {v}", "ibao", kw) for v, kw in variants.items()]
+                                + [("ssao", "ssao", keywords), ("ssao-raw", "ssao-raw", keywords)]):
         out = rt.buffer(f"peers:{name}", frame.shape.padded_pixels * 4)
         device_runs[name] = registry.method(method).pipeline(frame, given, out)
     raw = rt.buffer("peers:ssao-raw", frame.shape.padded_pixels * 4)
-    from ibao_cl.bilateral import BilateralParams, enqueue_bilateral
-
     blurred = rt.buffer("peers:blurred", frame.shape.padded_pixels * 4)
     device_runs["bilateral"] = lambda: [enqueue_bilateral(frame, BilateralParams.check(), raw, blurred)]
     device_runs["ssao-raw"]()  # the bilateral's input
-    host_runs = {
-        "ibao_cl.ibao call": lambda: ibao_cl.ibao(gb.depth, camera, normals=gb.normals, device=rt, **variant),
-        "numba": lambda: ibao_numba(gb.depth, camera, gb.normals, **keywords),
-    }
+    host_runs, numpy_runs = {}, {}
+    for v, kw in variants.items():
+        host_runs[f"ibao_cl.ibao call {v}"] = functools.partial(ibao_cl.ibao, gb.depth, camera, normals=gb.normals,
+                                                                device=rt, **kw)
+        host_runs[f"numba {v}"] = functools.partial(ibao_numba, gb.depth, camera, gb.normals, **kw)
+        numpy_runs[f"numpy {v}"] = functools.partial(ibao_numpy, gb.depth, camera, gb.normals, **kw)
     for run in device_runs.values():
         span_ms(run())
     for run in host_runs.values():
         run()  # warm-up: builds, numba's compilation
     device_ms = {k: [] for k in device_runs}
-    host_ms = {k: [] for k in host_runs}
-    host_ms["numpy"] = []
+    host_ms = {k: [] for k in (*host_runs, *numpy_runs)}
     for r in range(repeats):
         for name, run in device_runs.items():
             device_ms[name].append(span_ms(run()))
-        for name, run in host_runs.items():
-            start = time.perf_counter()
-            run()
-            host_ms[name].append((time.perf_counter() - start) * 1e3)
-        if r < numpy_repeats:
-            start = time.perf_counter()
-            ibao_numpy(gb.depth, camera, gb.normals, **keywords)
-            host_ms["numpy"].append((time.perf_counter() - start) * 1e3)
+        for name, run in (host_runs | numpy_runs if r < numpy_repeats else host_runs).items():
+            host_ms[name].append(_timed_ms(run))
     med = {k: float(np.median(v)) for k, v in {**device_ms, **host_ms}.items()}
-    ibao_ms = med["ibao"]
+    ratios = {}
+    for v in variants:
+        ibao_ms, call_ms = med[f"ibao {v}"], med[f"ibao_cl.ibao call {v}"]
+        ratios[v] = {f"{peer} / ibao {against}": med[f"{peer} {v}"] / ms for against, ms in
+                     (("device", ibao_ms), ("call", call_ms)) for peer in ("numba", "numpy")}
+        ratios[v].update({f"{name} / ibao device": med[name] / ibao_ms for name in ("ssao", "ssao-raw")})
     return {
         "machine": machine(rt), "size": list(size), "samples": samples, "radius": radius, "repeats": repeats,
-        "numpy_repeats": numpy_repeats, "peer_params": PEER_PARAMS, "library_keywords": library_keywords(),
+        "numpy_repeats": numpy_repeats, "variants": variants,
         "device_ms": {k: med[k] for k in device_runs}, "host_ms": {k: med[k] for k in host_ms},
-        "all_ms": {**device_ms, **host_ms},
-        "ratios": {"numba / ibao device": med["numba"] / ibao_ms, "numpy / ibao device": med["numpy"] / ibao_ms,
-                   "numba / ibao call": med["numba"] / med["ibao_cl.ibao call"],
-                   "numpy / ibao call": med["numpy"] / med["ibao_cl.ibao call"],
-                   "ssao / ibao device": med["ssao"] / ibao_ms, "ssao-raw / ibao device": med["ssao-raw"] / ibao_ms},
+        "all_ms": {**device_ms, **host_ms}, "ratios": ratios,
     }
 
 
@@ -348,7 +538,7 @@ def main(argv=None) -> None:
     parser.add_argument("--size", default="1280x720", help="WxH (default 1280x720)")
     parser.add_argument("--samples", type=int, default=16)
     parser.add_argument("--repeats", type=int, default=7, help="interleaved rounds (default 7)")
-    parser.add_argument("--numpy-repeats", type=int, default=3, help="rounds that also time the NumPy peer")
+    parser.add_argument("--numpy-repeats", type=int, default=3, help="rounds that also time the NumPy peers")
     parser.add_argument("--device", default=None)
     parser.add_argument("--json", default=None, help="write the figures to this file")
     args = parser.parse_args(argv)
@@ -357,15 +547,21 @@ def main(argv=None) -> None:
     m = result["machine"]
     print(f"{m['device']} ({m['platform_version']}); host {m['host_cpu']}; commit {m['git_commit']}"
           f"{' (with uncommitted changes)' if m.get('git_dirty') else ''}")
-    print(f"nave {width}x{height}, {args.samples} samples, medians of {args.repeats} interleaved rounds "
-          f"(NumPy: {result['numpy_repeats']})")
-    print(f"IBAO as the peers compute it: {', '.join(f'{k}={v}' for k, v in result['library_keywords'].items())}")
-    for name, ms in result["device_ms"].items():
-        print(f"  device  {name:18s} {ms:9.2f} ms")
-    for name, ms in result["host_ms"].items():
-        print(f"  host    {name:18s} {ms:9.2f} ms   {ms / result['device_ms']['ibao']:7.1f}x IBAO's device time")
-    for name, ratio in result["ratios"].items():
-        print(f"  {name:24s} {ratio:7.2f}")
+    print(f"nave {width}x{height}, {args.samples} samples, radius {result['radius']:g}, medians of {args.repeats} "
+          f"interleaved rounds (NumPy: {result['numpy_repeats']})")
+    for v, kw in result["variants"].items():
+        print(f"  {v}: ibao_cl.ibao({', '.join(f'{k}={val!r}' for k, val in kw.items())})")
+    names = list(result["variants"])
+    print(f"  {'ms':26s}" + "".join(f"{v:>12s}" for v in names))
+    rows = [("device  ibao", "ibao {}", result["device_ms"]), ("host    ibao_cl.ibao call", "ibao_cl.ibao call {}",
+            result["host_ms"]), ("host    numba peer", "numba {}", result["host_ms"]),
+            ("host    numpy peer", "numpy {}", result["host_ms"])]
+    for label, key, figures in rows:
+        print(f"  {label:26s}" + "".join(f"{figures[key.format(v)]:12.2f}" for v in names))
+    for ratio in result["ratios"][names[0]]:
+        print(f"  {ratio:26s}" + "".join(f"{result['ratios'][v][ratio]:11.2f}x" for v in names))
+    for name in ("ssao", "ssao-raw", "bilateral"):
+        print(f"  device  {name:18s}{result['device_ms'][name]:12.2f}")
     if args.json:
         with open(args.json, "w", encoding="utf-8") as handle:
             json.dump(result, handle, indent=1)

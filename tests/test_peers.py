@@ -1,4 +1,8 @@
-"""bench/peers.py: the NumPy and numba IBAO peers compute what ibao_cl.ibao computes (small views, PoCL)."""
+"""bench/peers.py: the NumPy and numba IBAO peers compute what ibao_cl.ibao computes (small views, PoCL).
+
+Both variants that ``python bench/peers.py`` measures: the library's defaults (interleaved patterns, the disk
+form factor, power 1.5, the de-interleaving filter) and the paper's (``peers.PEER_PARAMS``).
+"""
 
 import numpy as np
 import pytest
@@ -8,10 +12,20 @@ import ibao_cl
 import twins
 from ibao_cl.bench import peers
 from ibao_cl.frame import upload_frame
+from ibao_cl.ibao import IBAOParams
 
 needs_numba = pytest.mark.skipif(peers.numba is None, reason="the numba peer needs numba (the bench extra)")
 
 CAMERA = ibao_cl.Camera.from_fov(61, 37, 60.0)
+#: Radius, samples and cap: the last caps the region (6 px), and 9 samples give an odd pattern.
+CASES = [{"radius": 0.8, "samples": 16}, {"radius": 1.5, "samples": 9}, {"radius": 3.0, "samples": 12,
+                                                                         "max_radius_px": 6.0}]
+#: The fastmath peer's largest difference from the kernel allowed (observed: under 5e-7, a few float32 ulps).
+NUMBA_ATOL = 1e-5
+
+variants = pytest.mark.parametrize("variant", list(peers.VARIANTS))
+scenes = pytest.mark.parametrize("scene", ["sphere", "crease"])
+cases = pytest.mark.parametrize("case", CASES, ids=lambda case: "-".join(f"{k}{v:g}" for k, v in case.items()))
 
 
 def _view(scene):
@@ -25,33 +39,52 @@ def _view(scene):
     return depth, normals, np.stack(twins.oct_decode(packed), -1).astype(np.float32)
 
 
-def _library(depth, normals, **keywords):
-    """ibao_cl.ibao as the peers compute it (peers.PEER_PARAMS: the paper's variant)."""
-    return ibao_cl.ibao(depth, CAMERA, normals=normals, **keywords, **peers.library_keywords())
-
-
-@pytest.mark.parametrize("scene", ["sphere", "crease"])
-@pytest.mark.parametrize("radius,samples", [(0.8, 16), (1.5, 9)])
-def test_numpy_peer_matches_library(scene, radius, samples):
+def _peer_and_library(peer, scene, variant, case, **options):
+    """(depth, the peer's IBAO, ibao_cl.ibao's) of one view, variant and case."""
     depth, normals, decoded = _view(scene)
-    want = _library(depth, normals, radius=radius, samples=samples)
-    got = peers.ibao_numpy(depth, CAMERA, decoded, radius=radius, samples=samples, threads=2)
+    keywords = {**peers.VARIANTS[variant], **case}
+    want = ibao_cl.ibao(depth, CAMERA, normals=normals, **keywords)
+    got = peer(depth, CAMERA, decoded, **keywords, **options)
     assert got.dtype == np.float32 and got.shape == want.shape
-    np.testing.assert_allclose(got, want, rtol=0, atol=1e-5)  # the same float32 operations: equal bits on PoCL
+    return depth, got, want
+
+
+@scenes
+@variants
+@cases
+def test_numpy_peer_gives_the_library_bits(scene, variant, case):
+    _, got, want = _peer_and_library(peers.ibao_numpy, scene, variant, case, threads=2)
+    np.testing.assert_array_equal(got, want)  # the kernel's float32 operations in its order: its bits on PoCL
 
 
 @needs_numba
-@pytest.mark.parametrize("scene", ["sphere", "crease"])
-@pytest.mark.parametrize("radius,samples", [(0.8, 16), (1.5, 9)])
-def test_numba_peer_matches_library_and_numpy_peer(scene, radius, samples):
-    depth, _, decoded = _view(scene)
-    got = peers.ibao_numba(depth, CAMERA, decoded, radius=radius, samples=samples)
-    numpy_peer = peers.ibao_numpy(depth, CAMERA, decoded, radius=radius, samples=samples)
-    np.testing.assert_allclose(got, numpy_peer, rtol=0, atol=1e-4)  # fastmath reorders float32 arithmetic
+@scenes
+@variants
+@cases
+def test_numba_peer_matches_library(scene, variant, case):
+    depth, got, want = _peer_and_library(peers.ibao_numba, scene, variant, case)
+    np.testing.assert_allclose(got, want, rtol=0, atol=NUMBA_ATOL)  # fastmath reorders float32 arithmetic
     assert np.all(got[~np.isfinite(depth) | (depth <= 0)] == 1.0)
 
 
-def test_peers_refuse_orthographic_cameras():
+def test_peers_default_to_the_library_defaults():
+    assert peers.peer_params() == IBAOParams.check()
+    assert peers.peer_params(**peers.PEER_PARAMS).pattern == "fixed"
+
+
+def _peers():
+    return [peers.ibao_numpy] + ([peers.ibao_numba] if peers.numba is not None else [])
+
+
+@pytest.mark.parametrize("peer", _peers(), ids=lambda peer: peer.__name__)
+def test_peers_refuse_orthographic_cameras(peer):
     camera = ibao_cl.Camera.orthographic(8, 8, 2.0)
     with pytest.raises(ValueError, match="pinhole"):
-        peers.ibao_numpy(np.ones((8, 8), np.float32), camera, np.zeros((8, 8, 3), np.float32))
+        peer(np.ones((8, 8), np.float32), camera, np.zeros((8, 8, 3), np.float32))
+
+
+@pytest.mark.parametrize("peer", _peers(), ids=lambda peer: peer.__name__)
+@pytest.mark.parametrize("keywords", [{"emitter": "front"}, {"combine": "sum"}])
+def test_peers_refuse_what_they_do_not_implement(peer, keywords):
+    with pytest.raises(ValueError, match="the peers implement"):
+        peer(np.ones((8, 8), np.float32), CAMERA, np.zeros((8, 8, 3), np.float32), **keywords)
