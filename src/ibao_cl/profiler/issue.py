@@ -9,7 +9,9 @@ The order assumed (every report carries :func:`issue_order`'s text):
    per group this is what "first free CU" dispatch does too).
 2. Wavefronts are runs of ``wavefront`` consecutive linear local ids
    (``(gy mod ly) * lx + gx mod lx``).  A *request* is one fetch index of one
-   wavefront, across its lanes that have that fetch.
+   wavefront, across its lanes that have that fetch; the traced kernels write
+   each fetch at the slot of its instruction (kernels/common.h), so a fetch
+   index is one fetch instruction.
 3. Time steps: ``(batch, fetch index, slot, wavefront)`` for
    ``wave_order="interleaved"`` (every resident wavefront issues its k-th
    request before any issues its (k+1)-th), or ``(batch, slot, wavefront,
