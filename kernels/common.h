@@ -96,8 +96,77 @@ typedef CAT(uint, LANES) vuint;
 #error "LANES must be 1, 4, 8 or 16"
 #endif
 #endif
+
+/* GATHER_F / GATHER_U: a float / uint per lane; GATHER_PAIR: both fields of a float2 per lane.
+ *
+ * Hardware gathers (16 lanes, AVX-512, PoCL).  Written as per-lane loads, a
+ * 16-lane gather compiles to 16 index extracts, loads and inserts (LLVM 14
+ * does not form vgather instructions from them); the x86 builtins below are
+ * one vgatherdps (a float2 texel: two vgatherdpd and two shuffles) -- the same
+ * loads, so the same bits, measured 1.2-1.35x faster on every sampling kernel
+ * (docs/PERFORMANCE.md).  All lanes load (mask all ones), as above.  Other
+ * targets (GPUs, AVX2, other OpenCL CPU runtimes) keep the per-lane loads.
+ * The builtins take a flat address: on a CPU every address space is one. */
+#if LANES == 16 && IBAO_POCL_BUILTINS && defined(__AVX512F__)
+#define HW_GATHER 1
+typedef float __attribute__((vector_size(64))) hw_v16sf;
+typedef int __attribute__((vector_size(64))) hw_v16si;
+typedef int __attribute__((vector_size(32))) hw_v8si;
+typedef double __attribute__((vector_size(64))) hw_v8df;
+/* OpenCL vectors and the builtins' vector types share their bits, not their type. */
+typedef union { hw_v16sf v; vfloat e; } hw_floats;
+typedef union { hw_v16si v; vint e; vuint u; } hw_ints;
+typedef union { hw_v8si v; int8 e; } hw_half_ints;
+typedef union { hw_v8df v; float16 e; } hw_pairs;
+#define HW_ALL_LANES ((ushort)0xffff)
+#define HW_ALL_PAIRS ((uchar)0xff)
+
+inline vfloat hw_gather_f(const ulong base, const vint index) {
+    hw_ints i;
+    hw_floats zero, out;
+    i.e = index;
+    zero.e = (vfloat)0.0f;
+    out.v = __builtin_ia32_gathersiv16sf(zero.v, (const void *)base, i.v, HW_ALL_LANES, 4);
+    return out.e;
+}
+
+inline vuint hw_gather_u(const ulong base, const vint index) {
+    hw_ints i, zero, out;
+    i.e = index;
+    zero.e = (vint)0;
+    out.v = __builtin_ia32_gathersiv16si(zero.v, (const void *)base, i.v, HW_ALL_LANES, 4);
+    return out.u;
+}
+
+/* 8 float2 texels (as 8-byte elements) for the lanes of one half of `index`. */
+inline float16 hw_gather_pairs(const ulong base, const int8 index) {
+    hw_half_ints i;
+    hw_pairs zero, out;
+    i.e = index;
+    zero.e = (float16)0.0f;
+    out.v = __builtin_ia32_gathersiv8df(zero.v, (const void *)base, i.v, HW_ALL_PAIRS, 8);
+    return out.e;
+}
+
+#define GATHER_F(p, i) hw_gather_f((ulong)(p), (i))
+#define GATHER_U(p, i) hw_gather_u((ulong)(p), (i))
+#define GATHER_PAIR(p, i, first, second)                                      \
+    do {                                                                      \
+        const float16 lo_ = hw_gather_pairs((ulong)(p), (i).lo);              \
+        const float16 hi_ = hw_gather_pairs((ulong)(p), (i).hi);              \
+        first = (vfloat)(lo_.even, hi_.even);                                 \
+        second = (vfloat)(lo_.odd, hi_.odd);                                  \
+    } while (0)
+#else
+#define HW_GATHER 0
 #define GATHER_F(p, i) GATHER(vfloat, p, i, )
 #define GATHER_U(p, i) GATHER(vuint, p, i, )
+#define GATHER_PAIR(p, i, first, second)                                      \
+    do {                                                                      \
+        first = GATHER(vfloat, p, i, .x);                                     \
+        second = GATHER(vfloat, p, i, .y);                                    \
+    } while (0)
+#endif
 
 /* ---- math that inlines on every device --------------------------------------
  * Exactly rounded operations only (+ - * /, sqrt, floor), so that the NumPy
@@ -356,16 +425,14 @@ inline vuint oct_encode(vec3 n) {
         first = pair_.x;                                                            \
         second = pair_.y;                                                           \
     } while (0)
-#else
-#define LOAD_FIELD_IF(T, mask, buf, p, i, f, col, row) GATHER(T, p, i, f)
-#define LOAD_PAIR_IF(mask, buf, p, i, col, row, first, second)                      \
-    do {                                                                            \
-        first = GATHER(vfloat, p, i, .x);                                           \
-        second = GATHER(vfloat, p, i, .y);                                          \
-    } while (0)
-#endif
 #define LOAD_F_IF(mask, buf, p, i, x, y) LOAD_FIELD_IF(vfloat, mask, buf, p, i, , x, y)
 #define LOAD_U_IF(mask, buf, p, i, x, y) LOAD_FIELD_IF(vuint, mask, buf, p, i, , x, y)
+#else
+#define LOAD_FIELD_IF(T, mask, buf, p, i, f, col, row) GATHER(T, p, i, f)
+#define LOAD_PAIR_IF(mask, buf, p, i, col, row, first, second) GATHER_PAIR(p, i, first, second)
+#define LOAD_F_IF(mask, buf, p, i, x, y) GATHER_F(p, i)
+#define LOAD_U_IF(mask, buf, p, i, x, y) GATHER_U(p, i)
+#endif
 
 /* With IBAO_TRACE each work-item writes the texel of every fetch it makes to the slot of
  * the fetch's instruction: slot k of work-item `item` is word item * TRACE_STRIDE + k of

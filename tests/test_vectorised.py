@@ -53,3 +53,31 @@ def test_kernel_machine_code_is_vectorised(cache, kernel):
         assert len(PACKED.findall(code)) >= 10, f"{library}: few packed float instructions -- scalar code?"
         calls = LIBRARY_CALL.findall(code)
         assert not calls, f"{library}: builtins compiled as out-of-line calls: {sorted(set(calls))[:5]}"
+
+
+def _host_has_avx512() -> bool:
+    try:
+        with open("/proc/cpuinfo", encoding="ascii", errors="replace") as info:
+            return any(line.startswith("flags") and " avx512f" in line for line in info)
+    except OSError:
+        return False
+
+
+#: Kernels whose sampling loops gather per lane, and the vgather forms their 16-lane builds use (common.h).
+GATHERING = {"ssao": ("vgatherdps",), "ibao": ("vgatherdpd",), "hbao": ("vgatherdps",), "gtao": ("vgatherdps",),
+             "vbao": ("vgatherdps",)}
+
+
+@pytest.mark.skipif(not _host_has_avx512(), reason="hardware gathers are built on AVX-512 hosts only")
+@pytest.mark.parametrize("kernel", sorted(GATHERING))
+def test_sixteen_lane_builds_gather_in_hardware(cache, kernel):
+    """On AVX-512, common.h's GATHER_* are vgather instructions, not per-lane extracts, loads and inserts."""
+    import ibao_cl
+
+    if ibao_cl.get_runtime("pocl").kernel_lanes(kernel) != 16:
+        pytest.skip(f"{kernel} does not run 16 lanes on this device")
+    for library in cache.rglob(f"{kernel}.so"):
+        code = subprocess.run(["objdump", "-d", "--no-show-raw-insn", str(library)], capture_output=True,
+                              text=True, check=True).stdout
+        for instruction in GATHERING[kernel]:
+            assert re.search(rf"\b{instruction}\b", code), f"{library}: no {instruction}"
