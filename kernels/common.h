@@ -115,7 +115,7 @@ typedef int __attribute__((vector_size(32))) hw_v8si;
 typedef double __attribute__((vector_size(64))) hw_v8df;
 /* OpenCL vectors and the builtins' vector types share their bits, not their type. */
 typedef union { hw_v16sf v; vfloat e; } hw_floats;
-typedef union { hw_v16si v; vint e; vuint u; } hw_ints;
+typedef union { hw_v16si v; vint e; } hw_ints;
 typedef union { hw_v8si v; int8 e; } hw_half_ints;
 typedef union { hw_v8df v; float16 e; } hw_pairs;
 #define HW_ALL_LANES ((ushort)0xffff)
@@ -130,14 +130,6 @@ inline vfloat hw_gather_f(const ulong base, const vint index) {
     return out.e;
 }
 
-inline vuint hw_gather_u(const ulong base, const vint index) {
-    hw_ints i, zero, out;
-    i.e = index;
-    zero.e = (vint)0;
-    out.v = __builtin_ia32_gathersiv16si(zero.v, (const void *)base, i.v, HW_ALL_LANES, 4);
-    return out.u;
-}
-
 /* 8 float2 texels (as 8-byte elements) for the lanes of one half of `index`. */
 inline float16 hw_gather_pairs(const ulong base, const int8 index) {
     hw_half_ints i;
@@ -149,7 +141,7 @@ inline float16 hw_gather_pairs(const ulong base, const int8 index) {
 }
 
 #define GATHER_F(p, i) hw_gather_f((ulong)(p), (i))
-#define GATHER_U(p, i) hw_gather_u((ulong)(p), (i))
+#define GATHER_U(p, i) v_as_uint(hw_gather_f((ulong)(p), (i))) /* a load moves bits: any 4-byte texel */
 #define GATHER_PAIR(p, i, first, second)                                      \
     do {                                                                      \
         const float16 lo_ = hw_gather_pairs((ulong)(p), (i).lo);              \
