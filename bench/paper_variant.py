@@ -3,9 +3,14 @@
     python bench/paper_variant.py [--size 1280x720] [--samples 16] [--rounds 20] [--device pocl]
 
 Device time of each registered pipeline on the nave (OpenCL events, first
-kernel start to last end), medians of interleaved rounds after warm-up.  The
-paper's variant is one fixed pattern, Bunnell's form factor and a 32 px cap
-(:data:`PAPER`), the defaults the quality suite chose are the library's.
+kernel start to last end), medians of interleaved rounds after warm-up, and
+beside it the median of each of its passes in the order they run (IBAO: the
+surfel prepass, the sampling kernel, then with the interleaved pattern the
+de-interleaving rows and columns; SSAO: sampling, then the bilateral
+filter).  The paper's variant is one fixed pattern, Bunnell's form factor and
+a 32 px cap (:data:`PAPER`), the defaults the quality suite chose are the
+library's; two more cases change one default each (the cap, the pattern), to
+show what each costs.
 """
 
 from __future__ import annotations
@@ -24,7 +29,14 @@ from ibao_cl.timing import span_ms
 PAPER = {"pattern": "fixed", "form_factor": "bunnell", "max_radius_px": 32.0, "bias": 0.05, "strength": 1.0,
          "power": 1.0}
 CASES = {"ibao (defaults)": ("ibao", {}), "ibao (paper's variant)": ("ibao", PAPER),
+         "ibao (defaults, 32 px cap)": ("ibao", {"max_radius_px": 32.0}),
+         "ibao (defaults, fixed pattern)": ("ibao", {"pattern": "fixed"}),
          "ssao (+ bilateral)": ("ssao", {}), "ssao-raw": ("ssao-raw", {})}
+
+
+def pass_ms(events) -> list[float]:
+    """Each event's own duration, ms."""
+    return [(e.profile.end - e.profile.start) * 1e-6 for e in events]
 
 
 def main(argv=None) -> None:
@@ -48,12 +60,16 @@ def main(argv=None) -> None:
         for _ in range(3):  # warm-up: builds and first touches
             span_ms(pipelines[name]())
     times = {name: [] for name in pipelines}
+    passes = {name: [] for name in pipelines}
     for _ in range(args.rounds):
         for name, enqueue in pipelines.items():
-            times[name].append(span_ms(enqueue()))
+            events = enqueue()
+            times[name].append(span_ms(events))
+            passes[name].append(pass_ms(events))
     print(f"{rt.info.label}, nave {width}x{height}, {args.samples} samples, median of {args.rounds} rounds")
     for name, t in times.items():
-        print(f"{name:24s} {np.median(t):8.2f} ms (min {min(t):.2f}, max {max(t):.2f})")
+        each = " + ".join(f"{v:.2f}" for v in np.median(np.array(passes[name]), axis=0))
+        print(f"{name:32s} {np.median(t):8.2f} ms (min {min(t):.2f}, max {max(t):.2f}); passes {each}")
 
 
 if __name__ == "__main__":

@@ -263,7 +263,7 @@ def ibao_trace_stride(frame: DeviceFrame, params: IBAOParams, tile: bool | None 
 
 
 def enqueue_ibao(frame: DeviceFrame, params: IBAOParams, out, *, surfels=None, tile: bool | None = None, trace=None,
-                 deinterleave: bool = True, wait_for=None):
+                 deinterleave: bool = True, wait_for=None, events: list | None = None):
     """Enqueue the IBAO pass on ``frame`` into device buffer ``out``; returns the last event.
 
     The pass is two kernels: ``ibao_surfels`` (skipped when ``surfels``, a
@@ -272,12 +272,15 @@ def enqueue_ibao(frame: DeviceFrame, params: IBAOParams, out, *, surfels=None, t
     pattern a third, the de-interleaving filter (:func:`enqueue_deinterleave`),
     reads ``ibao``'s output and writes ``out`` (``deinterleave=False``: ``ibao``
     writes ``out`` itself).  ``trace`` records the ``ibao`` kernel's fetches only.
+    ``events``, a list, receives the event of every kernel enqueued, in order.
     """
     rt = frame.runtime
     wait = list(wait_for or [])
     if surfels is None:
         surfels = rt.buffer("ibao:surfels", frame.shape.padded_pixels * 8)
         wait.append(enqueue_surfels(frame, params, surfels))
+        if events is not None:
+            events.append(wait[-1])
     defines = frame.defines("ibao", **params.defines())
     apron = tile_apron(frame, params, tile)
     if apron:
@@ -297,23 +300,29 @@ def enqueue_ibao(frame: DeviceFrame, params: IBAOParams, out, *, surfels=None, t
         np.int32(power_whole), np.int32(power_eighths), *trace_args,
         wait_for=list(frame.events) + wait,
     )
+    if events is not None:
+        events.append(sampled)
     if not filtered:
         return sampled
-    return enqueue_deinterleave(frame, params, raw, out, wait_for=[sampled])
+    return enqueue_deinterleave(frame, params, raw, out, wait_for=[sampled], events=events)
 
 
-def enqueue_deinterleave(frame: DeviceFrame, params: IBAOParams, raw, out, *, wait_for=None):
+def enqueue_deinterleave(frame: DeviceFrame, params: IBAOParams, raw, out, *, wait_for=None,
+                         events: list | None = None):
     """Enqueue the de-interleaving filter of the interleaved pattern: ``raw`` -> ``out``; the last event.
 
     Two 5-tap passes of kernels/ibao.cl, rows then columns, each with the
     taps :data:`DEINTERLEAVE_TAPS` (every slot of the 4x4 tile weighs the
     same) times Tukey's biweight of the relative depth step, zero beyond
     :data:`FILTER_DEPTH_TOLERANCE`: on a surface they average the 8 patterns,
-    and they never blur across a depth edge.
+    and they never blur across a depth edge.  ``events``: as :func:`enqueue_ibao`'s.
     """
     middle = frame.runtime.buffer("ibao:filter", frame.shape.padded_pixels * 4)
     rows = enqueue_deinterleave_pass(frame, params, "rows", raw, middle, wait_for=wait_for)
-    return enqueue_deinterleave_pass(frame, params, "columns", middle, out, wait_for=[rows])
+    columns = enqueue_deinterleave_pass(frame, params, "columns", middle, out, wait_for=[rows])
+    if events is not None:
+        events += [rows, columns]
+    return columns
 
 
 def enqueue_deinterleave_pass(frame: DeviceFrame, params: IBAOParams, axis: str, ao_in, out, *, trace=None,

@@ -238,8 +238,9 @@ def _ibao_pipeline(frame: DeviceFrame, keywords: dict, out) -> Callable[[], list
     surfels = frame.runtime.buffer("pipeline:ibao:surfels", frame.shape.padded_pixels * 8)
 
     def enqueue() -> list:
-        first = enqueue_surfels(frame, params, surfels)
-        return [first, enqueue_ibao(frame, params, out, surfels=surfels, wait_for=[first])]
+        events = [enqueue_surfels(frame, params, surfels)]
+        enqueue_ibao(frame, params, out, surfels=surfels, wait_for=events[:1], events=events)
+        return events
 
     return enqueue
 
