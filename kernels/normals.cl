@@ -27,12 +27,24 @@ inline vec3 toward_camera(vec3 p) {
 #endif
 }
 
+/* Whether n faces away from the camera at p: a pinhole sees p from the origin
+ * (n . p > 0), an orthographic camera along -z from everywhere (n . z < 0; n . p
+ * would flip the normals of steep faces off the axis, whose planes pass on the
+ * far side of the origin). */
+inline vint faces_away(vec3 n, vec3 p) {
+#if IBAO_ORTHO
+    return n.z < 0.0f;
+#else
+    return v3_dot(n, p) > 0.0f;
+#endif
+}
+
 /* n / |n| turned to face the camera at p; `fallback` where n is unusable. */
 inline vec3 facing_unit(vec3 n, vec3 p, vint usable) {
     const vfloat len2 = v3_dot(n, n);
     const vint ok = usable & (len2 > 0.0f) & (len2 < INFINITY);
     const vfloat inv = 1.0f / v_sqrt(v_select(ok, len2, (vfloat)1.0f));
-    const vfloat flip = v_select(v3_dot(n, p) > 0.0f, (vfloat)-inv, (vfloat)inv);
+    const vfloat flip = v_select(faces_away(n, p), (vfloat)-inv, (vfloat)inv);
     const vec3 cam = toward_camera(p);
     return make_vec3(v_select(ok, n.x * flip, cam.x), v_select(ok, n.y * flip, cam.y),
                      v_select(ok, n.z * flip, cam.z));

@@ -112,6 +112,17 @@ def inclined_plane(camera: Camera, distance=5.0, angle_deg=50.0, tilt=0.0) -> Hi
     return plane(camera, (0, 0, -distance), (0, np.sin(a), np.cos(a)), tilt=tilt)
 
 
+def steep_off_axis_plane(camera: Camera, x=15.0, distance=5.0, angle_deg=70.0) -> Hit:
+    """A plane turned ``angle_deg`` about the y axis through (x, 0, -distance), facing the camera.
+
+    Far off the axis of a wide orthographic view its plane passes on the far
+    side of the view origin (n . p > 0 everywhere on it) although it faces the
+    camera (n_z > 0): the test of a pinhole's facing rule would flip it.
+    """
+    a = np.radians(angle_deg)
+    return plane(camera, (x, 0.0, -distance), (np.sin(a), 0.0, np.cos(a)))
+
+
 def crease(camera: Camera, floor_y=-1.0, wall_z=-4.0, tilt=0.0) -> Hit:
     """A floor meeting a wall at 90 degrees, seen face on (mirror-symmetric about x = 0)."""
     walls = ((-50, floor_y, wall_z), (50, 50, 0))

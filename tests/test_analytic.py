@@ -46,6 +46,17 @@ def test_planes_are_open(method, normals_mode, camera, scene):
 
 @pytest.mark.parametrize("method", METHODS)
 @pytest.mark.parametrize("normals_mode", NORMALS)
+def test_a_steep_plane_off_the_axis_of_an_orthographic_view_is_open(method, normals_mode):
+    """Normals face an orthographic camera by n_z, not by n . p (which flipped this plane: SSAO 0.47)."""
+    camera = ibao_cl.Camera.orthographic(96, 72, 2.0)  # 48 m wide
+    hit = analytic.steep_off_axis_plane(camera)
+    ao, depth = _run(method, hit, camera, normals_mode)
+    assert np.isfinite(depth).sum() > 1000
+    assert ao.min() >= 0.98
+
+
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("normals_mode", NORMALS)
 def test_convex_edge_does_not_darken(method, normals_mode):
     camera = PERSPECTIVE
     hit = analytic.convex_edge(camera, tilt=8.0)

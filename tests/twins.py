@@ -141,7 +141,8 @@ def facing_unit(cam: Cam, n, p, usable):
     len2 = dot(n, n)
     ok = usable & (len2 > 0) & (len2 < np.inf)
     inv = F(1) / np.sqrt(np.where(ok, len2, F(1)))
-    flip = np.where(dot(n, p) > 0, -inv, inv)
+    away = (n[2] < 0) if cam.ortho else (dot(n, p) > 0)  # orthographic: the camera looks along -z
+    flip = np.where(away, -inv, inv)
     toward = cam.toward_camera(p)
     return tuple(np.where(ok, n[k] * flip, toward[k]) for k in range(3))
 
