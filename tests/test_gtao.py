@@ -18,34 +18,11 @@ from ibao_cl.errors import InputError, InputTypeError
 from ibao_cl.frame import upload_frame
 from ibao_cl.gtao import GTAOParams, enqueue_gtao, gtao, gtao_trace_stride, split_samples
 from ibao_cl.profiler.trace import trace_kernel
+from twin_scenes import ORTHOGRAPHIC, PERSPECTIVE, SCENES, TRACE_SCENES, bumpy
+from twin_scenes import TRACE_ORTHOGRAPHIC as TRACE_ORTHO
+from twin_scenes import TRACE_PERSPECTIVE as TRACE_CAMERA
 
 TOLERANCE = 1e-6  # kernel against twin; on PoCL they agree bit for bit (0 observed)
-
-PERSPECTIVE = ibao_cl.Camera.from_fov(48, 36, 60.0)
-ORTHOGRAPHIC = ibao_cl.Camera.orthographic(48, 36, 8.0)  # 6 world units across
-
-
-def bumpy(camera, tilt=0.0):
-    """A wavy crease and a sphere with holes of every no-surface kind, for irregular normals."""
-    hit = analytic.crease(camera, tilt=tilt).union(analytic.sphere(camera, (0.8, -0.5, -3.0), 0.4, tilt=tilt))
-    depth = hit.depth.copy()
-    j, i = np.meshgrid(np.arange(camera.width), np.arange(camera.height))
-    depth *= 1.0 + 0.03 * np.sin(0.9 * j) * np.cos(0.7 * i)
-    depth[(i * 7 + j * 3) % 23 == 0] = np.inf
-    depth[(i * 5 + j) % 31 == 0] = np.nan
-    depth[(i + j * 11) % 37 == 0] = -1.0
-    depth[(i * 3 + j * 13) % 41 == 0] = 0.0
-    return analytic.Hit(depth, hit.normals)
-
-
-SCENES = {
-    "facing": analytic.facing_plane,
-    "inclined": analytic.inclined_plane,
-    "crease": analytic.crease,
-    "sphere": analytic.sphere_on_plane,
-    "edge": analytic.convex_edge,
-    "bumpy": bumpy,
-}
 LANES = (1, 4, 8, 16)
 
 
@@ -293,23 +270,6 @@ def test_gtao_is_accessibility_and_empty_pixels_are_open(scene, radius, samples,
 
 
 # ---- traces ---------------------------------------------------------------------------
-
-TRACE_CAMERA = ibao_cl.Camera.from_fov(37, 23, 60.0)  # partial work-groups on both axes
-TRACE_ORTHO = ibao_cl.Camera.orthographic(37, 23, 6.0)
-def random_hit(camera, seed):
-    rng = np.random.default_rng(seed)
-    depth = rng.uniform(1.0, 6.0, camera.shape)
-    depth[rng.random(camera.shape) < 0.2] = np.inf
-    return analytic.Hit(depth, rng.normal(size=camera.shape + (3,)))
-
-
-TRACE_SCENES = {
-    "sphere": lambda c: analytic.sphere_on_plane(c, tilt=10.0),
-    "crease": lambda c: analytic.crease(c, tilt=20.0),
-    "random-1": lambda c: random_hit(c, 1),
-    "random-2": lambda c: random_hit(c, 2),
-}
-
 
 def trace_inputs(scene, camera):
     depth, normals = TRACE_SCENES[scene](camera).float32()

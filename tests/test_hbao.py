@@ -25,35 +25,14 @@ from ibao_cl.errors import InputError
 from ibao_cl.frame import upload_frame
 from ibao_cl.hbao import HBAOParams, direction_table, enqueue_hbao, hbao_trace_stride, noise_tile
 from ibao_cl.profiler.trace import trace_kernel
+from twin_scenes import ORTHOGRAPHIC, PERSPECTIVE, SCENES, TRACE_SCENES, bumpy
+from twin_scenes import TRACE_ORTHOGRAPHIC as TRACE_ORTHO
+from twin_scenes import TRACE_PERSPECTIVE as TRACE_CAMERA
 
 #: Kernel and twin are built of exactly rounded operations in one order: on PoCL they agree bit for
 #: bit (observed: 0.0 everywhere); the bound is the contract.
 TOLERANCE = 1e-6
 
-PERSPECTIVE = ibao_cl.Camera.from_fov(48, 36, 60.0)
-ORTHOGRAPHIC = ibao_cl.Camera.orthographic(48, 36, 8.0)  # 6 world units across
-
-
-def _bumpy(camera, tilt=0.0):
-    """A wavy crease and a sphere with holes of every kind (inf, NaN, negative): irregular normals."""
-    hit = analytic.crease(camera, tilt=tilt).union(analytic.sphere(camera, (0.8, -0.5, -3.0), 0.4, tilt=tilt))
-    depth = hit.depth.copy()
-    j, i = np.meshgrid(np.arange(camera.width), np.arange(camera.height))
-    depth *= 1.0 + 0.03 * np.sin(0.9 * j) * np.cos(0.7 * i)
-    depth[(i * 7 + j * 3) % 23 == 0] = np.inf
-    depth[(i * 5 + j) % 31 == 0] = np.nan
-    depth[(i + j * 11) % 37 == 0] = -1.0
-    return analytic.Hit(depth, hit.normals)
-
-
-SCENES = {
-    "facing": analytic.facing_plane,
-    "inclined": analytic.inclined_plane,
-    "crease": analytic.crease,
-    "sphere": analytic.sphere_on_plane,
-    "edge": analytic.convex_edge,
-    "bumpy": _bumpy,
-}
 
 #: (samples, directions, radius, bias, falloff, strength): the defaults, uneven steps per
 #: direction (13 over 4: 4, 3, 3, 3), and many short directions with the talk's attenuation.
@@ -117,7 +96,7 @@ def test_hbao_matches_twin(setting, camera, given, lanes):
 
 def test_lane_counts_give_identical_bits():
     camera = ibao_cl.Camera.from_fov(53, 29, 60.0)  # partial work-groups
-    depth, _ = _bumpy(camera).float32()
+    depth, _ = bumpy(camera).float32()
     params = _params(*PARAMS[1])
     results = [_kernel(depth, camera, None, params, lanes)[0] for lanes in (1, 4, 8, 16)]
     for other in results[1:]:
@@ -145,7 +124,7 @@ def test_hbao_power_matches_twin_bit_for_bit(power, camera, given):
 @pytest.mark.parametrize("power", POWERS)
 def test_hbao_power_lanes_match_twin_bit_for_bit(lanes, power):
     camera = ibao_cl.Camera.from_fov(53, 29, 60.0)  # partial work-groups
-    depth, _ = _bumpy(camera).float32()
+    depth, _ = bumpy(camera).float32()
     params = HBAOParams.check(samples=16, strength=1.2, seed=5, power=power)
     kernel, packed = _kernel(depth, camera, None, params, lanes)
     twin = _twin(depth, camera, packed, params)
@@ -341,25 +320,6 @@ def test_deterministic():
 
 
 # ---- the traced kernel -----------------------------------------------------------------------------
-
-TRACE_CAMERA = ibao_cl.Camera.from_fov(37, 23, 60.0)  # partial work-groups on both axes
-TRACE_ORTHO = ibao_cl.Camera.orthographic(37, 23, 6.0)
-
-
-def _random(camera, seed):
-    rng = np.random.default_rng(seed)
-    depth = rng.uniform(1.0, 6.0, camera.shape)
-    depth[rng.random(camera.shape) < 0.2] = np.inf
-    return analytic.Hit(depth, rng.normal(size=camera.shape + (3,)))
-
-
-TRACE_SCENES = {
-    "sphere": lambda c: analytic.sphere_on_plane(c, tilt=10.0),
-    "crease": lambda c: analytic.crease(c, tilt=20.0),
-    "random-1": lambda c: _random(c, 1),
-    "random-2": lambda c: _random(c, 2),
-}
-
 
 def trace_hbao(depth, camera, normals, params, local_size=(8, 8)):
     """One traced launch through the registry (one pixel per work-item): ``(trace rows, AO, global size)``."""

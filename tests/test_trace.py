@@ -16,7 +16,6 @@ order.
 import numpy as np
 import pytest
 
-import analytic
 import ibao_cl
 import twins
 import twins_horizon
@@ -24,24 +23,9 @@ from ibao_cl.bilateral import spatial_weights
 from ibao_cl.ibao import IBAOParams, disk_pattern
 from ibao_cl.profiler.trace import trace_kernel
 from ibao_cl.ssao import SSAOParams, hemisphere_kernel, rotation_tile
-
-CAMERA = ibao_cl.Camera.from_fov(37, 23, 60.0)  # partial work-groups on both axes
-ORTHO = ibao_cl.Camera.orthographic(37, 23, 6.0)
-
-
-def _random(camera, seed):
-    rng = np.random.default_rng(seed)
-    depth = rng.uniform(1.0, 6.0, camera.shape)
-    depth[rng.random(camera.shape) < 0.2] = np.inf
-    return analytic.Hit(depth, rng.normal(size=camera.shape + (3,)))
-
-
-SCENES = {
-    "sphere": lambda c: analytic.sphere_on_plane(c, tilt=10.0),
-    "crease": lambda c: analytic.crease(c, tilt=20.0),
-    "random-1": lambda c: _random(c, 1),
-    "random-2": lambda c: _random(c, 2),
-}
+from twin_scenes import TRACE_ORTHOGRAPHIC as ORTHO
+from twin_scenes import TRACE_PERSPECTIVE as CAMERA
+from twin_scenes import TRACE_SCENES as SCENES
 
 
 def _inputs(scene, camera):

@@ -12,34 +12,9 @@ from ibao_cl.bilateral import BilateralParams, enqueue_bilateral, spatial_weight
 from ibao_cl.frame import upload_frame
 from ibao_cl.ibao import IBAOParams, enqueue_ibao, disk_pattern
 from ibao_cl.ssao import SSAOParams, enqueue_ssao, hemisphere_kernel, rotation_tile
+from twin_scenes import ORTHOGRAPHIC, PERSPECTIVE, SCENES, bumpy
 
 TOLERANCE = 1e-4
-
-PERSPECTIVE = Camera.from_fov(48, 36, 60.0)
-# An orthographic view of the same scenes: 6 world units across the width.
-ORTHOGRAPHIC = Camera.orthographic(48, 36, 8.0)
-
-
-def _bumpy(camera, tilt=0.0):
-    """A wavy height field with holes (no-geometry pixels), for irregular normals."""
-    hit = analytic.crease(camera, tilt=tilt).union(analytic.sphere(camera, (0.8, -0.5, -3.0), 0.4, tilt=tilt))
-    depth = hit.depth.copy()
-    j, i = np.meshgrid(np.arange(camera.width), np.arange(camera.height))
-    depth *= 1.0 + 0.03 * np.sin(0.9 * j) * np.cos(0.7 * i)
-    depth[(i * 7 + j * 3) % 23 == 0] = np.inf
-    depth[(i * 5 + j) % 31 == 0] = np.nan
-    depth[(i + j * 11) % 37 == 0] = -1.0
-    return analytic.Hit(depth, hit.normals)
-
-
-SCENES = {
-    "facing": analytic.facing_plane,
-    "inclined": analytic.inclined_plane,
-    "crease": analytic.crease,
-    "sphere": analytic.sphere_on_plane,
-    "edge": analytic.convex_edge,
-    "bumpy": _bumpy,
-}
 
 
 def _inputs(scene, camera, given_normals):
@@ -132,7 +107,7 @@ def test_ssao_power_matches_twin_bit_for_bit(scene, kind, given, power):
 def test_ssao_power_lanes_match_twin_bit_for_bit(lanes, power):
     """Every lane count and every eighth: the kernel's x^power is the twin's, bit for bit."""
     camera = Camera.from_fov(53, 29, 60.0)  # partial work-groups
-    depth, _ = _bumpy(camera).float32()
+    depth, _ = bumpy(camera).float32()
     frame, packed = _frame(depth, camera, None, lanes=lanes)
     params = SSAOParams.check(radius=1.0, samples=12, intensity=1.5, seed=1, power=power)
     kernel = _run(frame, enqueue_ssao, params)
@@ -254,7 +229,7 @@ def test_bilateral_row_loads_match_twin_bit_for_bit(lanes, radius, tolerance, no
     negative depth) and given normals (the normal term) on the way.
     """
     camera = Camera.from_fov(99, 21, 60.0)
-    depth, normals = _bumpy(camera).float32()
+    depth, normals = bumpy(camera).float32()
     frame, packed = _frame(depth, camera, normals, lanes=lanes)
     noisy = np.random.default_rng(11).uniform(0.0, 1.0, depth.shape).astype(np.float32)
     rt = frame.runtime
@@ -272,7 +247,7 @@ def test_bilateral_row_loads_match_twin_bit_for_bit(lanes, radius, tolerance, no
 def test_lane_counts_give_identical_bits(method):
     """One pixel per work-item (GPUs, traced builds) and SIMD lanes (CPUs) compute the same bits."""
     camera = Camera.from_fov(53, 29, 60.0)  # widths that leave partial work-groups
-    depth, _ = _bumpy(camera).float32()
+    depth, _ = bumpy(camera).float32()
     results = []
     for lanes in (1, 4, 8, 16):
         frame, packed = _frame(depth, camera, None, lanes=lanes)
