@@ -14,9 +14,9 @@ import pytest
 
 import analytic
 import ibao_cl
-from ibao_cl.profiler import Cache, compiled, issue, presets, simulate, simulate_detailed
+from ibao_cl.profiler import TRACE_DTYPE, Cache, compiled, issue, presets, report, simulate, simulate_detailed
 from ibao_cl.profiler.cache import simulate_lines
-from ibao_cl.profiler.trace import trace_kernel
+from ibao_cl.profiler.trace import UNUSED, decode_trace, trace_kernel
 
 ENGINES = ["numpy"] + (["compiled"] if compiled.AVAILABLE else [])
 
@@ -281,3 +281,120 @@ def test_trace_checks_say_the_same_on_both_engines(engine):
     for bad, words in cases:
         with pytest.raises(ValueError, match=words):
             issue.check_trace(bad, geo)
+
+
+# ---- trace decoding and report sums: the compiled passes against the NumPy code --------------------------------
+
+
+def _encode(trace, items, stride):
+    """The raw trace buffer that decodes to ``trace`` (kernels/common.h: x | y << 15 | buffer << 30)."""
+    slots = np.full(items * stride, UNUSED, dtype=np.uint32)
+    words = trace["x"].astype(np.uint32) | trace["y"].astype(np.uint32) << 15 | trace["buffer"].astype(np.uint32) << 30
+    slots[trace["item"].astype(np.int64) * stride + trace["fetch"]] = words
+    return slots
+
+
+def _real_runs():
+    """A small traced ssao-raw frame and a traced ibao frame (partial work-groups)."""
+    camera = ibao_cl.Camera.from_fov(75, 41, 60.0)
+    depth, normals = analytic.sphere_on_plane(camera, tilt=10.0).float32()
+    return [(kernel, depth, trace_kernel(kernel, depth, camera, normals=normals, radius=0.8, samples=12))
+            for kernel in ("ssao-raw", "ibao")]
+
+
+def _assert_same_arrays(got, want, what):
+    for name in want.dtype.names or ():
+        _assert_same_arrays(got[name], want[name], f"{what} {name}")
+    assert got.dtype == want.dtype and got.shape == want.shape, what
+    np.testing.assert_array_equal(got, want, err_msg=what)
+
+
+@needs_numba
+@pytest.mark.parametrize("engine", ["compiled"], indirect=True)
+def test_engines_agree_on_decoding(engine, monkeypatch):
+    """decode_trace: the compiled two-pass decoding gives NumPy's rows, field for field, and refuses what it refuses."""
+    rng = np.random.default_rng(4)
+    words = rng.integers(0, UNUSED, 6000, dtype=np.uint32)  # every bit pattern but UNUSED, buffer bits 0-3 included
+    sparse = np.where(rng.random(6000) < 0.3, words, UNUSED)  # mostly unused slots
+    one = np.full(6 * 5, UNUSED, dtype=np.uint32)
+    one[13] = 7 | 9 << 15 | 2 << 30  # a single fetch: item 2, fetch 3
+    cases = [("empty", np.zeros(0, np.uint32), 4), ("all unused", np.full(40, UNUSED, np.uint32), 8),
+             ("one fetch", one, 5), ("all used", words, 12), ("sparse", sparse, 12), ("stride 1", sparse, 1),
+             ("one item", sparse, sparse.size)]
+    for name, depth, run in _real_runs():
+        stride = int(run.trace["fetch"].max()) + 3  # unused slots after each item's last fetch
+        cases.append((name, _encode(run.trace, run.global_size[0] * run.global_size[1], stride), stride))
+        monkeypatch.setattr(compiled, "ENGINE", "numpy")
+        _assert_same_arrays(decode_trace(cases[-1][1], stride), run.trace, f"{name} round trip")
+    for name, slots, stride in cases:
+        want, via_engine = both_engines(lambda: decode_trace(slots, stride), monkeypatch)
+        _assert_same_arrays(compiled.decode_trace(slots, stride, UNUSED, TRACE_DTYPE), want, name)
+        _assert_same_arrays(via_engine, want, f"{name} (engine)")
+    assert decode_trace(one, 5).tolist() == [(2, 3, 7, 9, 2)]
+    for name in ("numpy", "auto"):
+        monkeypatch.setattr(compiled, "ENGINE", name)
+        with pytest.raises(ValueError):
+            decode_trace(np.zeros(10, np.uint32), 4)
+
+
+def _random_trace(rng, geo, max_fetches, width, height):
+    rows = [(item, k, int(rng.integers(0, width)), int(rng.integers(0, height)), int(rng.integers(0, 3)))
+            for item in range(geo.items) for k in sorted(rng.choice(40, int(rng.integers(0, max_fetches + 1)),
+                                                                     replace=False))]
+    return np.array(rows, dtype=TRACE_DTYPE).reshape(-1)
+
+
+def _report_cases():
+    """(name, trace, depth, geometry, labels, n_labels): real frames and random traces with edge cases."""
+    out = []
+    for name, depth, run in _real_runs():
+        geo = issue.make_geometry(depth.shape[1], depth.shape[0], run.local_size, run.global_size)
+        labels = np.random.default_rng(0).integers(0, 5, geo.items)
+        out += [(name, run.trace, depth, geo, labels, 5),
+                (f"{name}, one label", run.trace, depth, geo, np.full(geo.items, 3), 5)]
+    rng = np.random.default_rng(11)
+    width, height = 40, 24
+    geo = issue.make_geometry(width, height, (8, 4))
+    depth = rng.uniform(0.5, 20.0, (height, width)).astype(np.float32)
+    trace = _random_trace(rng, geo, 12, width, height)
+    single = np.array([(37, 5, 3, 4, 1)], dtype=TRACE_DTYPE)
+    out += [("random", trace, depth, geo, rng.integers(0, 4, geo.items), 4),
+            ("random, one label", trace, depth, geo, np.full(geo.items, 6), 7),
+            ("random, few items", _random_trace(rng, geo, 1, width, height), depth, geo,
+             rng.integers(0, 3, geo.items), 3),
+            ("one fetch", single, depth, geo, np.ones(geo.items, np.int64), 2),
+            ("empty", single[:0], depth, geo, np.zeros(geo.items, np.int64), 2)]
+    return out
+
+
+@needs_numba
+@pytest.mark.parametrize("engine", ["compiled"], indirect=True)
+@pytest.mark.parametrize("preset", ["hd3870", "ga102", "rdna2"])
+def test_engines_agree_on_report_sums(engine, monkeypatch, preset):
+    """_label_sums, _unique_lines_per_group, _footprints and the whole report: the compiled passes give the same
+    numbers, float sums included (the same terms added in the same order), called directly and through the engine."""
+    p = presets.preset(preset)
+    for name, trace, depth, geo, labels, n_labels in _report_cases():
+        what = f"{name} {preset}"
+        arr = issue.check_trace(trace, geo)
+        monkeypatch.setattr(compiled, "ENGINE", "numpy")
+        rp = issue.replay_checked(arr, geo, p, labels, n_labels)
+        want_lines = report._unique_lines_per_group(rp, geo.groups)
+        want_sums = report._label_sums(rp, n_labels, geo.groups)
+        want_foot = report._footprints(arr, labels, n_labels)
+        lines = compiled.unique_lines_per_group(rp.req_group, rp.req_lines, rp.acc_line, geo.groups)
+        _assert_same_arrays(lines, want_lines, f"{what} unique lines")
+        sums = compiled.label_sums(rp, n_labels, lines) if trace.size else want_sums  # (empty: report's own zeros)
+        assert sums.keys() == want_sums.keys()
+        for key, value in want_sums.items():
+            _assert_same_arrays(sums[key], value, f"{what} {key}")
+        for got, want in zip(compiled.footprints(arr, labels, n_labels), want_foot):
+            _assert_same_arrays(got, want, f"{what} footprints")
+        if name.startswith("random") or name.endswith("label"):
+            continue
+        reports = both_engines(lambda: report.build_report(trace, depth, local_size=(geo.local_x, geo.local_y),
+                                                           preset=p, global_size=(geo.global_x, geo.global_y)),
+                               monkeypatch)
+        assert reports[0] == reports[1], what
+    assert compiled.unique_lines_per_group(np.zeros(2, np.int64), np.ones(2, np.int32),
+                                           np.array([0, 10**9]), 1) is None  # too sparse for a table of lines

@@ -1,4 +1,4 @@
-"""Compiled (numba) paths of the profiler's exact LRU replay, with the NumPy code as the fallback.
+"""Compiled (numba) paths of the profiler's exact LRU replay and its report, with the NumPy code as the fallback.
 
 The NumPy engine (``cache``, ``reuse``, ``issue``) answers every question
 with sorts and prefix scans, no per-access Python loop.  Where numba is
@@ -21,10 +21,18 @@ loops compiled with it, several times faster:
   access lies between its line's previous access and itself -- the distinct
   lines in between -- with a Fenwick tree (O(N log N)), the streams taken
   apart by a counting sort and previous accesses found in a table.
+* :func:`decode_trace` (two passes over the raw trace buffer: count, fill),
+  :func:`label_sums` (one pass over the requests, one over the fetch
+  groups), :func:`unique_lines_per_group` (requests by a counting sort by
+  work-group, lines marked in a table) and :func:`footprints` (one pass over
+  the trace) give what ``trace.decode_trace``, ``report._label_sums``,
+  ``report._unique_lines_per_group`` and ``report._footprints`` give; the
+  float sums bit for bit, each term computed as NumPy computes it and added
+  in the order ``np.bincount`` adds it.
 
 ``tests/test_cache_model.py`` and ``tests/test_reuse.py`` check every
 compiled result against the NumPy engine's, array for array, on random and
-real traces.  ``IBAO_CL_PROFILER_ENGINE=numpy`` (or setting :data:`ENGINE`)
+real traces (and whole reports, dict for dict).  ``IBAO_CL_PROFILER_ENGINE=numpy`` (or setting :data:`ENGINE`)
 forces the NumPy engine; the compiled functions are cached on disk by numba
 after their first call (a few seconds of compilation, once).
 """
@@ -542,19 +550,28 @@ def distances_from_previous(prev: np.ndarray) -> np.ndarray:
     return _fenwick(np.ascontiguousarray(prev, dtype=np.int64))
 
 
+def _counting_order(key, n_keys):
+    """A stable counting sort of keys in [0, n_keys): the indices in key order, and where each key's run ends."""
+    end = np.zeros(n_keys + 1, np.int64)
+    for i in range(key.size):
+        end[key[i] + 1] += 1
+    for s in range(n_keys):
+        end[s + 1] += end[s]
+    order = np.empty(key.size, np.int64)
+    for i in range(key.size):
+        s = key[i]
+        order[end[s]] = i
+        end[s] += 1  # ends as the start of key s + 1
+    return order, end
+
+
+_register("_counting_order_jit", _counting_order)
+
+
 def _stack_kernel(stream, line, n_streams, width):
     """Distances within each stream: a stable counting sort by stream, previous accesses from a table, Fenwick."""
     n = line.size
-    start = np.zeros(n_streams + 1, np.int64)
-    for i in range(n):
-        start[stream[i] + 1] += 1
-    for s in range(n_streams):
-        start[s + 1] += start[s]
-    order = np.empty(n, np.int64)
-    for i in range(n):
-        s = stream[i]
-        order[start[s]] = i
-        start[s] += 1
+    order = _counting_order_jit(stream, n_streams)[0]
     last = np.full(n_streams * width, -1, np.int64)
     prev = np.empty(n, np.int64)
     for at in range(n):
@@ -586,3 +603,152 @@ def stack_distances(stream: np.ndarray | None, line: np.ndarray) -> np.ndarray |
         return None
     return _stack(np.ascontiguousarray(stream, dtype=np.int64), np.ascontiguousarray(line, dtype=np.int64),
                   n_streams, width)
+
+
+# ---- trace decoding and report sums ------------------------------------------------------------------------------
+
+
+def _count_used_kernel(slots, unused):
+    used = 0
+    for word in slots:
+        used += word != unused
+    return used
+
+
+def _decode_kernel(slots, stride, unused, out):
+    k = 0
+    for i in range(slots.size):
+        word = slots[i]
+        if word != unused:
+            row = out[k]
+            row.item = i // stride
+            row.fetch = i % stride
+            row.x = word & 0x7FFF
+            row.y = (word >> 15) & 0x7FFF
+            row.buffer = word >> 30
+            k += 1
+
+
+_register("_count_used", _count_used_kernel)
+_register("_decode", _decode_kernel)
+
+
+def decode_trace(slots: np.ndarray, stride: int, unused, dtype: np.dtype) -> np.ndarray:
+    """``trace.decode_trace``'s rows (structured ``dtype``) in two passes: count the used slots, then fill them."""
+    _load()
+    slots = np.ascontiguousarray(slots.reshape(-1, stride), dtype=np.uint32).ravel()  # refused as NumPy refuses it
+    unused = np.uint32(unused)
+    out = np.empty(_count_used(slots, unused), dtype=dtype)
+    _decode(slots, np.int64(stride), unused, out)
+    return out
+
+
+def _label_sums_kernel(fg_label, fg_count, fg_unit, unit_access, unit_lanes, unit_l1_hit, unit_l2_hit, unit_l2_bytes,
+                       unit_dram_bytes, acc_request, req_lanes, req_lines, req_units, req_group, group_lines, n_labels):
+    """The ten sums of ``report._label_sums``, in rows; each term as NumPy computes it, added in the same order."""
+    group_lanes = np.zeros(group_lines.size, np.int64)  # = the fetches of each work-group
+    for r in range(req_lanes.size):
+        group_lanes[req_group[r]] += req_lanes[r]
+    sums = np.zeros((10, n_labels), np.float64)
+    for i in range(fg_label.size):
+        label = np.int64(fg_label[i])
+        count = np.float64(fg_count[i])
+        u = fg_unit[i]
+        sums[0, label] += count
+        sums[1, label] += count if unit_l1_hit[u] else 0.0
+        sums[2, label] += count if unit_l2_hit[u] else 0.0
+        share = count / unit_lanes[u]
+        sums[3, label] += share * unit_l2_bytes[u]
+        sums[4, label] += share * unit_dram_bytes[u]
+        r = acc_request[unit_access[u]]
+        req_share = count / req_lanes[r]
+        sums[5, label] += req_share
+        sums[6, label] += req_share * req_lines[r]
+        sums[7, label] += req_share * req_units[r]
+        g = req_group[r]
+        group_share = count / np.float64(group_lanes[g])
+        sums[8, label] += group_share
+        sums[9, label] += group_share * group_lines[g]
+    return sums
+
+
+_register("_label_sums", _label_sums_kernel)
+
+#: The rows of :func:`label_sums`, in order.
+LABEL_SUMS = ("fetches", "l1_hit_fetches", "l2_hit_fetches", "l2_bytes", "dram_bytes", "requests", "request_lines",
+              "request_sectors", "groups", "group_lines")
+
+
+def label_sums(rp, n_labels: int, group_lines: np.ndarray) -> dict[str, np.ndarray]:
+    """``report._label_sums``'s dict from one pass over the requests and one over the fetch groups of a Replay."""
+    _load()
+    sums = _label_sums(rp.fg_label, rp.fg_count, rp.fg_unit, rp.unit_access, rp.unit_lanes, rp.unit_l1_hit,
+                       rp.unit_l2_hit, rp.unit_l2_bytes, rp.unit_dram_bytes, rp.acc_request, rp.req_lanes,
+                       rp.req_lines, rp.req_units, rp.req_group, np.ascontiguousarray(group_lines, dtype=np.float64),
+                       int(n_labels))
+    return dict(zip(LABEL_SUMS, sums))
+
+
+def _group_lines_kernel(req_group, req_lines, acc_line, n_groups, width):
+    n = req_group.size
+    first = np.zeros(n + 1, np.int64)  # request r's L1 accesses are [first[r], first[r + 1])
+    for r in range(n):
+        first[r + 1] = first[r] + req_lines[r]
+    order, end = _counting_order_jit(req_group, n_groups)  # requests by work-group
+    seen = np.full(width, -1, np.int32)  # the last work-group that counted each line
+    lines = np.zeros(n_groups, np.float64)
+    at = 0
+    for g in range(n_groups):
+        count = 0
+        while at < end[g]:
+            r = order[at]
+            for a in range(first[r], first[r + 1]):
+                line = acc_line[a]
+                if seen[line] != g:
+                    seen[line] = g
+                    count += 1
+            at += 1
+        lines[g] = count
+    return lines
+
+
+_register("_group_lines", _group_lines_kernel)
+
+
+def unique_lines_per_group(req_group: np.ndarray, req_lines: np.ndarray, acc_line: np.ndarray,
+                           n_groups: int) -> np.ndarray | None:
+    """``report._unique_lines_per_group``, compiled; None where a table of every line would be too sparse."""
+    _load()
+    width = int(acc_line.max()) + 1 if acc_line.size else 1
+    if width > 8 * acc_line.size + (1 << 22) or n_groups >= 2**31:
+        return None
+    return _group_lines(req_group, req_lines, acc_line, int(n_groups), width)
+
+
+def _footprints_kernel(trace, labels, n_labels):
+    area = np.zeros(n_labels, np.float64)
+    items = np.zeros(n_labels, np.int64)
+    n = trace.size
+    i = 0
+    while i < n:
+        item = trace[i].item
+        x0 = x1 = np.int64(trace[i].x)
+        y0 = y1 = np.int64(trace[i].y)
+        i += 1
+        while i < n and trace[i].item == item:
+            x, y = np.int64(trace[i].x), np.int64(trace[i].y)
+            x0, x1, y0, y1 = min(x0, x), max(x1, x), min(y0, y), max(y1, y)
+            i += 1
+        label = labels[item]
+        area[label] += np.float64((x1 - x0 + 1) * (y1 - y0 + 1))
+        items[label] += 1
+    return area, items
+
+
+_register("_footprints", _footprints_kernel)
+
+
+def footprints(trace: np.ndarray, labels: np.ndarray, n_labels: int) -> tuple[np.ndarray, np.ndarray]:
+    """``report._footprints``'s (area, items) in one pass over the trace's runs of equal items."""
+    _load()
+    return _footprints(trace, np.ascontiguousarray(labels, dtype=np.int64), int(n_labels))

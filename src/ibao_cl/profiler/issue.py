@@ -197,7 +197,7 @@ def check_trace(trace, geometry: Geometry) -> np.ndarray:
     if arr.size == 0:
         return arr
     summary = None
-    if compiled.enabled() and all(arr.dtype[f].kind in "iu" for f in TRACE_FIELDS):  # one compiled pass for all
+    if compiled.enabled() and integer_fields(arr):  # one compiled pass for all
         summary = compiled.trace_summary(arr)
         low, high = summary[0], summary[1]
     else:
@@ -223,6 +223,11 @@ def check_trace(trace, geometry: Geometry) -> np.ndarray:
         if (pair[1:] <= pair[:-1]).any():
             raise ValueError("trace rows must be sorted by (item, fetch) with one row per fetch")
     return arr
+
+
+def integer_fields(arr: np.ndarray) -> bool:
+    """Whether every field of a trace is an integer (what the compiled passes over its rows take)."""
+    return all(arr.dtype[f].kind in "iu" for f in TRACE_FIELDS)
 
 
 @dataclass(frozen=True)

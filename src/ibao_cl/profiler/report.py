@@ -14,7 +14,8 @@ import numbers
 import numpy as np
 
 from .._checks import as_image
-from .issue import Replay, check_trace, issue_order, make_geometry, replay_checked
+from . import compiled
+from .issue import Replay, check_trace, integer_fields, issue_order, make_geometry, replay_checked
 from .layout import DEFAULT_TEXEL_BYTES
 from .presets import preset as lookup_preset
 from .reuse import COLD, miss_ratio_curve, reuse_histogram, stack_distances
@@ -131,7 +132,14 @@ def build_report(trace, depth, *, local_size, preset, global_size=None, depth_bi
 
 
 def _label_sums(rp: Replay, n_labels: int, n_groups: int) -> dict[str, np.ndarray]:
-    """Per-label sums of every additive quantity (arrays of length n_labels)."""
+    """Per-label sums of every additive quantity (arrays of length n_labels).
+
+    The compiled engine adds the same terms in the same order (``compiled.label_sums``): the same floats.  (An
+    empty trace stays here: ``np.bincount`` of nothing gives integer zeros.)
+    """
+    if compiled.enabled() and rp.fg_count.size:
+        return compiled.label_sums(rp, n_labels, _unique_lines_per_group(rp, n_groups))
+
     def per_label(weights):
         return np.bincount(rp.fg_label, weights=weights, minlength=n_labels)
 
@@ -159,6 +167,11 @@ def _label_sums(rp: Replay, n_labels: int, n_groups: int) -> dict[str, np.ndarra
 
 
 def _unique_lines_per_group(rp: Replay, n_groups: int) -> np.ndarray:
+    """Distinct L1 lines that each work-group's requests access (float64, one per work-group)."""
+    if compiled.enabled():
+        lines = compiled.unique_lines_per_group(rp.req_group, rp.req_lines, rp.acc_line, n_groups)
+        if lines is not None:
+            return lines
     group = rp.req_group[rp.acc_request]
     line_bits = int(rp.acc_line.max()).bit_length() if rp.acc_line.size else 1
     if line_bits + max(n_groups - 1, 1).bit_length() <= 63:
@@ -174,6 +187,8 @@ def _footprints(arr: np.ndarray, labels: np.ndarray, n_labels: int) -> tuple[np.
     """Per label: summed bounding-box area (texels) of each item's fetches, and items with fetches."""
     if arr.size == 0:
         return np.zeros(n_labels), np.zeros(n_labels, dtype=np.int64)
+    if compiled.enabled() and integer_fields(arr):
+        return compiled.footprints(arr, labels, n_labels)
     item = arr["item"]
     starts = np.flatnonzero(np.r_[True, item[1:] != item[:-1]])
     x, y = arr["x"], arr["y"]

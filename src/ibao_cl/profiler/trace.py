@@ -22,6 +22,7 @@ import numpy as np
 from .. import methods
 from ..frame import upload_frame
 from ..tracing import TraceBuffer
+from . import compiled
 
 #: dtype of a fetch trace: one row per fetch, sorted by (item, fetch).
 TRACE_DTYPE = np.dtype([("item", "<i4"), ("fetch", "<i4"), ("x", "<i4"), ("y", "<i4"), ("buffer", "u1")])
@@ -43,7 +44,12 @@ class TracedRun:
 
 
 def decode_trace(slots: np.ndarray, stride: int) -> np.ndarray:
-    """Structured rows from the raw trace buffer (``(items * stride,)`` uint32)."""
+    """Structured rows from the raw trace buffer (``(items * stride,)`` uint32).
+
+    The compiled engine writes the same rows in two passes over the slots (``compiled.decode_trace``).
+    """
+    if compiled.enabled():
+        return compiled.decode_trace(slots, stride, UNUSED, TRACE_DTYPE)
     slots = slots.reshape(-1, stride)
     used = slots != UNUSED
     item, fetch = np.nonzero(used)  # row-major: sorted by (item, fetch)
