@@ -225,3 +225,22 @@ def test_pareto_front_by_hand():
               {"method": "b", "samples": 8, "ms": 3.0, "rmse": 0.20},   # as good as a/8 but slower: beaten
               {"method": "c", "samples": 4, "ms": 0.5, "rmse": None}]   # no quality figure: left out
     assert pareto_front(points, "ms", "rmse") == {("a", 4), ("a", 8), ("b", 4)}
+
+
+def test_profile_flies_a_z_up_mesh_with_up(tmp_path):
+    """profile takes --up: a z-up mesh's fly-through keeps +z up (without it, +y is up and the view rolls)."""
+    args = cli.build_parser().parse_args(["profile", "--scene", str(_z_up_slab(tmp_path)), "--eye", "0,-6,3",
+                                          "--target", "0,0,0", "--up", "0,0,1", "--out", str(tmp_path / "p")])
+    scene = cli._scene(args)
+    assert all(np.asarray(pose)[1, 2] > 0.4 for pose in [scene.pose, *scene.path])  # world +z is up on screen
+    bench_args = cli.build_parser().parse_args(["bench", "--scene", str(_z_up_slab(tmp_path)), "--eye", "0,-6,3",
+                                                "--target", "0,0,0", "--up", "0,0,1"])
+    assert np.asarray(cli._scene(bench_args).pose)[1, 2] > 0.4
+
+
+def _z_up_slab(tmp_path):
+    import trimesh
+
+    mesh_file = tmp_path / "z-up.ply"
+    trimesh.creation.box(extents=(20, 20, 0.2)).export(mesh_file)
+    return mesh_file

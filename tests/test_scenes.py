@@ -251,3 +251,30 @@ def test_crease_has_a_floor_and_a_wall_at_right_angles():
     mesh = scenes.builtin("crease").mesh
     normals = np.unique(np.round(mesh.face_normals, 12), axis=0)
     assert {(0.0, 1.0, 0.0), (1.0, 0.0, 0.0)} <= {tuple(n) for n in normals}
+
+
+# --------------------------------------------------------------------------- scenes of mesh files
+
+
+def _view_up(pose) -> np.ndarray:
+    """The world direction a view matrix shows as +y on screen."""
+    return np.asarray(pose)[1, :3]
+
+
+def test_from_mesh_keeps_the_given_up_along_its_whole_path():
+    """A z-up mesh: with up=(0, 0, 1) every pose shows world +z upward on screen (the default shows +y)."""
+    mesh = trimesh.creation.box(extents=(4.0, 4.0, 1.0))
+    eye, target = (6.0, -5.0, 2.0), (0.0, 0.0, 0.5)
+    z_up = scenes.from_mesh(mesh, eye=eye, target=target, up=(0.0, 0.0, 1.0), frames=5)
+    y_up = scenes.from_mesh(mesh, eye=eye, target=target, frames=5)
+    assert len(z_up.path) == 5
+    for pose in [z_up.pose, *z_up.path]:
+        up = _view_up(pose)
+        assert up[2] > 0.9  # world +z points up on screen
+        right = np.asarray(pose)[0, :3]
+        assert abs(right[2]) < 1e-12  # the horizon is level: screen right has no world-z component
+    for pose in [y_up.pose, *y_up.path]:
+        assert abs(np.asarray(pose)[0, 1]) < 1e-12  # the default keeps world +y's horizon level
+    np.testing.assert_allclose(np.linalg.inv(z_up.pose)[:3, 3], eye)  # the first pose is at the eye
+    with pytest.raises(ValueError, match="parallel"):
+        scenes.from_mesh(mesh, eye=(0.0, 0.0, 5.0), target=(0.0, 0.0, 0.0), up=(0.0, 0.0, 1.0))

@@ -30,8 +30,6 @@ DEPTH_FORMATS = (".exr", ".tif", ".tiff", ".pfm", ".npy")
 IMAGE_BYTES_PER_PIXEL = 16
 #: Device bytes per pixel a resident bench frame holds (depth, normals, surfels, outputs).
 FRAME_BYTES_PER_PIXEL = 48
-#: A mesh file's default AO radius as a fraction of its bounding-box diagonal (as in scenes.from_mesh).
-MESH_RADIUS_FRACTION = 0.02
 
 
 class UsageError(InputError):
@@ -152,7 +150,7 @@ def _check_view(eye, target, up) -> None:
         raise UsageError("--up must not be 0,0,0")
     if np.linalg.norm(np.cross(forward / np.linalg.norm(forward), up / np.linalg.norm(up))) < 1e-9:
         raise UsageError(f"the view from --eye to --target is parallel to the up vector {_vector_text(up)}; "
-                         f"give another with --up (render, compare), e.g. --up 0,0,-1 for a view straight down")
+                         f"give another with --up, e.g. --up 0,0,-1 for a view straight down")
 
 
 def _vector_text(values) -> str:
@@ -175,13 +173,7 @@ def _mesh_scene(mesh, name: str, eye, target, up):
     """The scene of a mesh file seen from ``eye``."""
     from . import scenes
 
-    if up is None:
-        return scenes.from_mesh(mesh, eye=eye, target=target, name=name)
-    # scenes.from_mesh takes no up vector: the pose with --up is the whole path (only profile
-    # and bench fly the path, and they take no --up); the radius is from_mesh's default.
-    lo, hi = mesh.bounds
-    pose = _pose(eye, target, up)
-    return scenes.Scene(name, mesh, pose, [pose], radius=MESH_RADIUS_FRACTION * float(np.linalg.norm(hi - lo)))
+    return scenes.from_mesh(mesh, eye=eye, target=target, name=name, **({} if up is None else {"up": up}))
 
 
 class _Progress:
@@ -324,7 +316,8 @@ def _add_scene_options(p, *, size="640x360", up=False) -> None:
     p.add_argument("--target", type=_vector, default=None, help="point looked at x,y,z (needed for mesh files)")
     if up:
         p.add_argument("--up", type=_vector, default=None,
-                       help="up direction x,y,z of the view from --eye (default 0,1,0; e.g. 0,0,-1 looking down)")
+                       help="up direction x,y,z of the view from --eye, kept along a mesh's fly-through "
+                            "(default 0,1,0; 0,0,1 for z-up meshes; e.g. 0,0,-1 looking down)")
 
 
 def _fov(text: str) -> float:
@@ -703,7 +696,7 @@ def _bench_suite(args, bench):
         if unknown or not methods:
             raise UsageError(f"--methods: unknown {', '.join(unknown) or '(none given)'}; "
                              f"choose from {', '.join(METHODS)}")
-    custom = args.scene != suite.scene or args.eye is not None or args.radius is not None
+    custom = args.scene != suite.scene or args.eye is not None or args.up is not None or args.radius is not None
     suite = suite.with_overrides(size=args.size, samples=tuple(args.samples) if args.samples else None,
                                  methods=methods, repeats=args.repeats)
     _check_bench_size(suite, path_frames=0)  # at once, before a scene is built
@@ -793,7 +786,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(run=_cmd_compare)
 
     p = sub.add_parser("profile", help="GPU cache-model reports per depth bin and swings along the path")
-    _add_scene_options(p, size="640x360")
+    _add_scene_options(p, size="640x360", up=True)
     main_kernels = ",".join(dict.fromkeys(m.main for m in METHODS.values()))
     p.add_argument("--methods", default=main_kernels,
                    help=f"comma-separated kernels, of {', '.join(KERNELS)} (default: each method's main kernel, "
@@ -814,6 +807,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scene", default="nave", help="built-in scene or mesh file (with --eye/--target)")
     p.add_argument("--eye", type=_vector, default=None, help="camera position x,y,z (mesh files)")
     p.add_argument("--target", type=_vector, default=None, help="point looked at x,y,z (mesh files)")
+    p.add_argument("--up", type=_vector, default=None, help="the world's up x,y,z (default 0,1,0; 0,0,1 for z-up meshes)")
     p.add_argument("--radius", type=_positive, default=None, help="AO radius in world units (default: the scene's)")
     p.add_argument("--size", type=_size, default=None, help="WxH (default 1280x720; 320x180 with --quick)")
     p.add_argument("--samples", type=_int_list, default=None, help="sample counts (default 4,8,16,32,64)")

@@ -863,8 +863,8 @@ def builtin(name: str) -> Scene:
     return build()
 
 
-def from_mesh(mesh: trimesh.Trimesh, *, eye, target, name: str = "mesh", fov_y_deg: float = 60.0,
-              radius: float | None = None, frames: int = 24) -> Scene:
+def from_mesh(mesh: trimesh.Trimesh, *, eye, target, up=(0.0, 1.0, 0.0), name: str = "mesh",
+              fov_y_deg: float = 60.0, radius: float | None = None, frames: int = 24) -> Scene:
     """A :class:`Scene` of any mesh: a pose at ``eye`` looking at ``target`` and a path flying toward it.
 
     Parameters
@@ -873,6 +873,9 @@ def from_mesh(mesh: trimesh.Trimesh, *, eye, target, name: str = "mesh", fov_y_d
         The scene in world space (e.g. from :func:`load`).
     eye, target : (3,) array_like
         Camera position and the point it looks at, world units.
+    up : (3,) array_like
+        The world's up direction, kept up in every pose (default +y; ``(0, 0, 1)``
+        for a z-up mesh); not parallel to ``target - eye``.
     fov_y_deg : float
         Vertical field of view in degrees.
     radius : float, optional
@@ -885,8 +888,8 @@ def from_mesh(mesh: trimesh.Trimesh, *, eye, target, name: str = "mesh", fov_y_d
     lo, hi = mesh.bounds
     size = float(np.linalg.norm(hi - lo))
     distance = float(np.linalg.norm(target - eye))
-    path = _approach_path(eye, target, target, frames=frames, nearest=max(0.02 * distance, 1e-6))
-    return Scene(name, mesh, look_at(eye, target), path, fov_y_deg, 0.02 * size if radius is None else radius)
+    path = _approach_path(eye, target, target, frames=frames, nearest=max(0.02 * distance, 1e-6), up=up)
+    return Scene(name, mesh, look_at(eye, target, up), path, fov_y_deg, 0.02 * size if radius is None else radius)
 
 
 # --------------------------------------------------------------------------- geometry helpers
@@ -984,8 +987,8 @@ def _arcade_bay(x: float, z_centre: float, *, half_span: float, opening: float, 
     return parts
 
 
-def _approach_path(start, surface_point, axis_point, *, frames: int, nearest: float) -> list:
-    """Poses flying from ``start`` straight toward ``surface_point``, looking at ``axis_point``.
+def _approach_path(start, surface_point, axis_point, *, frames: int, nearest: float, up=(0.0, 1.0, 0.0)) -> list:
+    """Poses flying from ``start`` straight toward ``surface_point``, looking at ``axis_point``, ``up`` up.
 
     The distance to the surface shrinks geometrically to ``nearest`` (so the
     projected AO radius ``R·fy/d`` grows by a constant factor per frame).
@@ -995,7 +998,7 @@ def _approach_path(start, surface_point, axis_point, *, frames: int, nearest: fl
     far = np.linalg.norm(offset)
     distances = np.geomspace(far, nearest, frames)
     away = offset / far
-    return [look_at(surface_point + d * away, axis_point) for d in distances]
+    return [look_at(surface_point + d * away, axis_point, up) for d in distances]
 
 
 def _orbit_path(centre, *, radius: float, height: float, frames: int) -> list:
