@@ -38,14 +38,6 @@
 #define OWN_READS (NORMAL_POWER > 0 ? 2 : 1)
 #define TAP_READS (NORMAL_POWER > 0 ? 3 : 2)
 
-/* Weight of neighbour q before the normal term and the use mask: the spatial
- * Gaussian times Tukey's biweight of the relative depth step. */
-inline vfloat depth_weight(vfloat d_q, vfloat d, vfloat inv_tolerance, float spatial) {
-    const vfloat x = v_abs(d_q - d) * inv_tolerance;
-    const vfloat tukey = v_select(x < 1.0f, (1.0f - x * x) * (1.0f - x * x), (vfloat)0.0f);
-    return spatial * tukey;
-}
-
 #if NORMAL_POWER > 0
 /* max(0, n_p . n_q)^NORMAL_POWER by repeated multiplication. */
 inline vfloat normal_weight(vec3 n_p, vec3 n_q) {

@@ -181,6 +181,15 @@ inline float16 hw_gather_pairs(const ulong base, const int8 index) {
  * (the work-item's row, a loop offset) into such a mask. */
 #define ALL_LANES(cond) ((vint)(-(int)(cond)))
 
+/* The depth-aware filters' weight of neighbour q (bilateral.cl, IBAO's de-interleaving):
+ * `spatial` times Tukey's biweight T(x) = (1 - x^2)^2 for x < 1, else 0, of the relative
+ * depth step x = |d_q - d| / (d tolerance) (inv_tolerance = 1 / (d tolerance)). */
+inline vfloat depth_weight(vfloat d_q, vfloat d, vfloat inv_tolerance, float spatial) {
+    const vfloat x = v_abs(d_q - d) * inv_tolerance;
+    const vfloat tukey = v_select(x < 1.0f, (1.0f - x * x) * (1.0f - x * x), (vfloat)0.0f);
+    return spatial * tukey;
+}
+
 /* Hermite smoothstep(0, 1, x) = x^2 (3 - 2x) on the clamped x. */
 inline vfloat v_smoothstep01(vfloat x) {
     const vfloat t = v_sat(x);

@@ -331,6 +331,16 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
 
 inline float tap_weight(const int t) { return (t == 0 || t == FILTER_TAPS - 1) ? 0.5f : 1.0f; }
 
+/* Tap t (q's depth d_q and AO a_q, `inside` the image) into the sums: its weight is
+ * tap_weight(t) times the depth term (common.h, depth_weight), 0 where q has no surface. */
+inline void add_tap(const int t, const vint inside, const vfloat d_q, const vfloat a_q, const vfloat d,
+                    const vfloat inv_tolerance, vfloat *weight_sum, vfloat *value_sum) {
+    const vint use = inside & HAS_SURFACE(d_q);
+    const vfloat w = v_select(use, depth_weight(d_q, d, inv_tolerance, tap_weight(t)), (vfloat)0.0f);
+    *weight_sum = *weight_sum + w;
+    *value_sum = *value_sum + w * v_select(use, a_q, (vfloat)0.0f);
+}
+
 /* LANES consecutive floats from any float index (PoCL's vloadn are out-of-line
  * calls; a lane vector type aligned like a float loads them inline). */
 #if LANES > 1
@@ -379,12 +389,7 @@ __kernel void ibao_deinterleave_rows(__global const float *ao_in, __global const
         {
             READ_TAP(t, inside, v_select(inside, l.index + dx, l.index), qx, l.i, d_q, a_q);
         }
-        const vint use = inside & HAS_SURFACE(d_q);
-        const vfloat x = v_abs(d_q - d) * inv_tolerance;
-        const vfloat tukey = v_select(x < 1.0f, (1.0f - x * x) * (1.0f - x * x), (vfloat)0.0f);
-        const vfloat w = v_select(use, tap_weight(t) * tukey, (vfloat)0.0f);
-        weight_sum = weight_sum + w;
-        value_sum = value_sum + w * v_select(use, a_q, (vfloat)0.0f);
+        add_tap(t, inside, d_q, a_q, d, inv_tolerance, &weight_sum, &value_sum);
     }
     /* The centre weighs 1 on surfaces, so weight_sum > 0 there. */
     const vfloat filtered = value_sum / v_select(surf, weight_sum, (vfloat)1.0f);
@@ -415,12 +420,7 @@ __kernel void ibao_deinterleave_columns(__global const float *ao_in, __global co
 #else
         READ_TAP(t, inside, at + l.j, l.j, qy, d_q, a_q);
 #endif
-        const vint use = inside & HAS_SURFACE(d_q);
-        const vfloat x = v_abs(d_q - d) * inv_tolerance;
-        const vfloat tukey = v_select(x < 1.0f, (1.0f - x * x) * (1.0f - x * x), (vfloat)0.0f);
-        const vfloat w = v_select(use, tap_weight(t) * tukey, (vfloat)0.0f);
-        weight_sum = weight_sum + w;
-        value_sum = value_sum + w * v_select(use, a_q, (vfloat)0.0f);
+        add_tap(t, inside, d_q, a_q, d, inv_tolerance, &weight_sum, &value_sum);
     }
     const vfloat filtered = value_sum / v_select(surf, weight_sum, (vfloat)1.0f);
     STORE_LANES(ao_out, l, v_select(surf, filtered, (vfloat)1.0f));

@@ -282,6 +282,13 @@ def ssao(depth, camera: Camera, packed, kernel3, rotation, *, radius, bias, inte
 
 # ---- bilateral.cl -------------------------------------------------------------------
 
+def depth_weight(d_q, d, inv_tolerance, spatial):
+    """Twin of common.h's ``depth_weight``: spatial times Tukey's biweight of the relative depth step."""
+    x = np.abs(d_q - d) * inv_tolerance
+    tukey = np.where(x < 1, (F(1) - x * x) * (F(1) - x * x), F(0))
+    return spatial * tukey
+
+
 def bilateral(ao, depth, spatial, *, radius, depth_tolerance, packed=None, normal_power=0, record=None):
     """Twin of the bilateral kernel (Fig. 3): (H, W) float32."""
     depth = np.asarray(depth, F)
@@ -309,9 +316,7 @@ def bilateral(ao, depth, spatial, *, radius, depth_tolerance, packed=None, norma
                 _note(record, AO, use, qx, qy)
                 if normal_power > 0:
                     _note(record, NORMALS, use, qx, qy)
-                x = np.abs(d_q - d) * inv_tolerance
-                tukey = np.where(x < 1, (F(1) - x * x) * (F(1) - x * x), F(0))
-                weight = spatial[dy + radius, dx + radius] * tukey
+                weight = depth_weight(d_q, d, inv_tolerance, spatial[dy + radius, dx + radius])
                 if normal_power > 0:
                     n_q = oct_decode(packed[cy, cx])
                     facing = vmax(dot(n_p, n_q), F(0))
@@ -466,9 +471,7 @@ def ibao_deinterleave(ao, depth):
                 cy, cx = np.where(inside, qy, i), np.where(inside, qx, j)
                 d_q, a_q = depth[cy, cx], out[cy, cx]
                 use = inside & has_surface(d_q)
-                x = np.abs(d_q - d) * inv_tolerance
-                tukey = np.where(x < 1, (F(1) - x * x) * (F(1) - x * x), F(0))
-                weight = np.where(use, F(tap) * tukey, F(0))
+                weight = np.where(use, depth_weight(d_q, d, inv_tolerance, F(tap)), F(0))
                 weight_sum = weight_sum + weight
                 value_sum = value_sum + weight * np.where(use, a_q, F(0))
             out = np.where(surf, value_sum / np.where(surf, weight_sum, F(1)), F(1))
