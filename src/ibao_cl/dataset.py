@@ -50,7 +50,7 @@ import numpy as np
 
 from .camera import Camera
 from .errors import DeviceError, InputError, InputTypeError
-from .frame import DeviceFrame, check_inputs, enqueue_normals, upload_frame
+from .frame import upload_frame
 from .runtime import Runtime, get_runtime
 
 __all__ = ["map_frames", "CameraSpec", "Conversion", "FileJob", "FrameRecord", "JobSummary", "Progress",
@@ -309,26 +309,15 @@ class _InFlight:
 
 
 def _upload(depth, camera: Camera, rt: Runtime, tag: str):
-    """:func:`ibao_cl.frame.upload_frame`'s steps, with the depth copy on the upload queue: ``(frame, event)``.
+    """:func:`ibao_cl.frame.upload_frame` with the depth copy on the upload queue: ``(frame, the copy's event)``.
 
-    The copy goes to ``rt.copy_queue("upload")``, so that on a GPU it
-    overlaps the previous frame's kernels; the frame's normals pass waits for
-    it.  The slot's buffers are free: the frame that used them last has been
-    downloaded (:meth:`_Worker._loop`).  The copy's event is returned to be
-    kept with the frame: pyopencl waits for a non-blocking copy's event when
-    the event is dropped, in its destructor and with the GIL held, which
-    would stall every other thread of the process (the consumer, the other
-    devices' threads).
+    On a GPU the copy overlaps the previous frame's kernels; the frame's
+    normals pass waits for it.  The slot's buffers are free: the frame that
+    used them last has been downloaded (:meth:`_Worker._loop`).  The event is
+    kept with the frame (``frame.transfers``), so that dropping it never waits.
     """
-    depth, _ = check_inputs(depth, camera, None)
-    shape = rt.launch_shape(camera.width, camera.height)
-    uploads = rt.copy_queue("upload")
-    depth_buffer, copied = rt.upload_image(f"{tag}:depth", depth, shape, queue=uploads)
-    uploads.flush()
-    normals = rt.buffer(f"{tag}:normals", shape.padded_pixels * 4)
-    frame = DeviceFrame(rt, camera, shape, depth_buffer, normals, [copied])
-    frame.events = [enqueue_normals(frame, None, tag=tag)]
-    return frame, copied
+    frame = upload_frame(depth, camera, device=rt, tag=tag, copy_queue=rt.copy_queue("upload"))
+    return frame, frame.transfers[0]
 
 
 def _enqueue_download(rt: Runtime, buffer, shape, wait_for):

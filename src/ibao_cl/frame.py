@@ -76,6 +76,7 @@ def upload_frame(
     lanes: int | None = None,
     local_size: tuple[int, int] | None = None,
     tag: str = "frame",
+    copy_queue=None,
 ) -> DeviceFrame:
     """Copy a depth map (and optional normals) to the device and build its normal buffer.
 
@@ -96,20 +97,29 @@ def upload_frame(
         size in work-items); the profiler uses ``lanes=1``.
     tag : str
         Name of the pooled device buffers, so that two frames can coexist.
+    copy_queue : pyopencl.CommandQueue, optional
+        Where the host-to-device copies go (default the runtime's queue; e.g.
+        ``rt.copy_queue("upload")``, so that they overlap other kernels); the
+        normals pass waits for them, and ``frame.transfers`` holds their events.
     """
     depth, normals = check_inputs(depth, camera, normals)
     rt = get_runtime(device)
     shape = rt.launch_shape(camera.width, camera.height, lanes=lanes, local_size=local_size)
-    depth_buf, copied = rt.upload_image(f"{tag}:depth", depth, shape)
+    depth_buf, copied = rt.upload_image(f"{tag}:depth", depth, shape, queue=copy_queue)
+    if copy_queue is not None:
+        copy_queue.flush()  # before the kernels' queue waits for it
     normals_buf = rt.buffer(f"{tag}:normals", shape.padded_pixels * 4)
     frame = DeviceFrame(rt, camera, shape, depth_buf, normals_buf, [copied], [copied])
-    frame.events = [enqueue_normals(frame, normals, tag=tag)]
+    frame.events = [enqueue_normals(frame, normals, tag=tag, copy_queue=copy_queue)]
     return frame
 
 
 def enqueue_normals(frame: DeviceFrame, normals: np.ndarray | None, *, tag: str = "frame", trace=None,
-                    out=None, wait_for=None):
-    """Fill ``frame.normals`` (or ``out``): pack the given normals or reconstruct them from depth."""
+                    out=None, wait_for=None, copy_queue=None):
+    """Fill ``frame.normals`` (or ``out``): pack the given normals or reconstruct them from depth.
+
+    ``copy_queue``: where the given normals' copy goes (default the runtime's queue).
+    """
     rt = frame.runtime
     target = frame.normals if out is None else out
     defines = frame.defines("normals")
@@ -119,7 +129,9 @@ def enqueue_normals(frame: DeviceFrame, normals: np.ndarray | None, *, tag: str 
         args = (frame.depth, target)
         wait = list(frame.events)
     else:
-        given, copied = rt.upload_image(f"{tag}:given_normals", normals, frame.shape)
+        given, copied = rt.upload_image(f"{tag}:given_normals", normals, frame.shape, queue=copy_queue)
+        if copy_queue is not None:
+            copy_queue.flush()  # before the kernels' queue waits for it
         frame.transfers.append(copied)
         kernel = rt.kernel("normals.cl", "pack_normals", defines)
         args = (frame.depth, given, target)
