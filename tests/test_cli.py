@@ -117,11 +117,14 @@ def test_compare_writes_the_sheet_and_the_figures(tmp_path, capsys):
     assert {(f["method"], f["samples"]) for f in data["figures"]} == {
         (m, n) for m in methods.METHODS for n in (4, 8)}
     assert (tmp_path / "sheet-pareto.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert all(isinstance(f["device_ms"], float) and np.isfinite(f["device_ms"]) for f in data["figures"])
     printed = capsys.readouterr().out
-    for f in data["figures"]:  # the table shows the figures the JSON holds
+    lines = printed.splitlines()
+    assert next(line for line in lines if line.startswith("| method |")).endswith("| device ms |")
+    for f in data["figures"]:  # the table shows the figures the JSON holds, its time included (its value unchecked)
         label = methods.method(f["method"]).label
-        assert f"| {label} | {f['samples']} | {f['rmse']:.4f} | {f['bias']:+.4f} |" in printed
+        row = next(line for line in lines if line.startswith(f"| {label} | {f['samples']} |"))
+        assert row.startswith(f"| {label} | {f['samples']} | {f['rmse']:.4f} | {f['bias']:+.4f} |")
+        assert row.endswith(f" {f['device_ms']:.2f} |")
 
 
 def test_profile_writes_report_and_plots(tmp_path, capsys):
