@@ -12,8 +12,9 @@ One vocabulary everywhere (commands, files, JSON):
   alone), ``ibao`` (the surfel prepass then IBAO);
 - a **kernel** is one pass on the device, what the profiler traces:
   ``ssao-raw``, ``bilateral``, ``ibao-surfels``, ``ibao``, ``ibao-tiled``,
-  ``ibao-deinterleave-rows``, ``ibao-deinterleave-columns``, ``normals``.  A method's ``kernels`` are the passes it enqueues, in order;
-  its ``main`` kernel is the one that samples the neighbourhood.
+  ``ibao-deinterleave-rows``, ``ibao-deinterleave-columns``, ``normals``.  A
+  method's ``kernels`` are the passes it enqueues, in order; its ``main``
+  kernel is the one that samples the neighbourhood.
 """
 
 from __future__ import annotations
