@@ -164,6 +164,9 @@ class _FakeGPUFrame:
         class info:  # noqa: N801
             local_mem_bytes = 48 * 1024
 
+    class shape:  # noqa: N801
+        width, height = 1280, 720
+
     def lanes(self, kernel):
         return 1
 
@@ -183,6 +186,28 @@ def test_gpus_take_the_local_tile_where_it_fits_and_saves_reads(max_radius_px, s
 
     params = IBAOParams.check(max_radius_px=max_radius_px, samples=samples, emitter=emitter)
     assert tile_apron(_FakeGPUFrame(), params) == expected
+
+
+def test_a_forced_local_tile_too_large_for_local_memory_is_a_resource_error():
+    """(On PoCL an oversized __local array is not refused: it overwrote memory and crashed the process.)"""
+    from ibao_cl.errors import ResourceError
+    from ibao_cl.ibao import tile_apron
+
+    # apron 65: (16 + 130) x (8 + 130) texels of 8 bytes = 161,184 bytes against 49,152
+    with pytest.raises(ResourceError, match=r"146x138 texels of 8 bytes \(161184 bytes\).*49152 bytes"):
+        tile_apron(_FakeGPUFrame(), IBAOParams.check(max_radius_px=64.0), tile=True)
+    assert tile_apron(_FakeGPUFrame(), IBAOParams.check(max_radius_px=16.0), tile=True) == 17
+
+
+def test_a_local_tile_wider_than_the_image_is_the_image_same_bits():
+    """The apron never exceeds the image's larger side (the whole image is then in every tile)."""
+    depth, normals, _ = _inputs("sphere", CAMERA)
+    params = dict(radius=40.0, samples=10, max_radius_px=500.0)  # regions far wider than the 37 x 23 view
+    tiled = trace_kernel("ibao-tiled", depth, CAMERA, normals=normals, local_size=(8, 8), **params)
+    plain = trace_kernel("ibao", depth, CAMERA, normals=normals, local_size=(8, 8), **params)
+    assert np.array_equal(tiled.output, plain.output)
+    texels_per_item = -(-(8 + 2 * CAMERA.width) ** 2 // 64)  # apron = 37, the larger side (not 501)
+    assert tiled.trace["fetch"].max() <= 1 + texels_per_item
 
 
 def test_cpus_never_take_the_local_tile():

@@ -9,7 +9,7 @@ import numpy as np
 
 from . import _checks
 from .camera import Camera
-from .errors import InputError
+from .errors import InputError, ResourceError
 from .frame import DeviceFrame, upload_frame
 from .tracing import trace_switches
 
@@ -227,27 +227,45 @@ TILE_MAX_LOCAL_SHARE = 0.75
 def tile_apron(frame: DeviceFrame, params: IBAOParams, tile: bool | None = None) -> int:
     """The apron (texels) of IBAO's local-memory tile on ``frame``, or 0 for the plain kernel.
 
-    ``tile``: True forces the tile (one pixel per work-item only), False the
+    ``tile``: True forces the tile (one pixel per work-item only; a tile the
+    device's local memory cannot hold is a :class:`ResourceError`), False the
     plain kernel; None lets the device decide: GPUs take the tile when it
     fits and saves global reads (see the constants above), CPUs never (local
     memory is ordinary cached memory there, and the barrier costs).
+
+    The apron is the region's bound ``ceil(max_radius_px) + 1``, but never
+    more than the image's larger side: an apron that wide already puts the
+    whole image in every group's tile, so a wider one would only copy texels
+    outside the image (the same samples, the same bits).
     """
     if tile is False:
         return 0
-    apron = int(np.ceil(params.max_radius_px)) + 1
+    apron = min(int(np.ceil(params.max_radius_px)) + 1, max(frame.shape.width, frame.shape.height))
     lanes = frame.lanes("ibao")
+    if tile is True and lanes != 1:
+        raise ValueError("the local-memory tile runs one pixel per work-item: use a frame with lanes=1")
+    if tile is None and (frame.runtime.is_cpu or lanes != 1):
+        return 0
     (group_w, group_h) = frame.ndrange("ibao")[1]
     texels = (group_w + 2 * apron) * (group_h + 2 * apron)
+    tile_bytes = texels * tile_texel_bytes(params)
+    local_bytes = frame.runtime.info.local_mem_bytes
     if tile is True:
-        if lanes != 1:
-            raise ValueError("the local-memory tile runs one pixel per work-item: use a frame with lanes=1")
+        if tile_bytes > local_bytes:
+            raise ResourceError(
+                f"IBAO's local-memory tile for max_radius_px={params.max_radius_px:g} and {group_w}x{group_h} "
+                f"work-groups is {group_w + 2 * apron}x{group_h + 2 * apron} texels of "
+                f"{tile_texel_bytes(params)} bytes ({tile_bytes} bytes); the device has {local_bytes} bytes of "
+                f"local memory: lower max_radius_px or the work-group size, or use the plain kernel")
         return apron
-    if frame.runtime.is_cpu or lanes != 1:
-        return 0
-    bytes_per_texel = 8 + (4 if params.emitter != "solid" else 0)
-    fits = texels * bytes_per_texel <= TILE_MAX_LOCAL_SHARE * frame.runtime.info.local_mem_bytes
+    fits = tile_bytes <= TILE_MAX_LOCAL_SHARE * local_bytes
     saves = texels <= TILE_MAX_LOADS_PER_FETCH * group_w * group_h * params.samples
     return apron if fits and saves else 0
+
+
+def tile_texel_bytes(params: IBAOParams) -> int:
+    """Local-memory bytes per texel of IBAO's tile: the surfel, and the normal unless the emitter is "solid"."""
+    return 8 + (4 if params.emitter != "solid" else 0)
 
 
 def ibao_trace_stride(frame: DeviceFrame, params: IBAOParams, tile: bool | None = None) -> int:
