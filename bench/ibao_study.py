@@ -76,7 +76,7 @@ sys.path.insert(0, str(ROOT / "bench"))
 import ibao_cl  # noqa: E402
 from ibao_cl import metrics  # noqa: E402
 from ibao_cl.camera import Camera, look_at  # noqa: E402
-from ibao_cl.ibao import disk_pattern  # noqa: E402
+from ibao_cl.ibao import PAPER_VARIANT, disk_pattern  # noqa: E402
 from ibao_cl.quality import cache_dir  # noqa: E402
 
 SIZE = (320, 240)
@@ -491,7 +491,7 @@ def estimator_part(out: Path, variants, log=print):
 
 SEPARABLE = True  # the kernel's filter; False: the 5x5 window (measured the same, 2.5x the taps)
 #: The paper's variant as the library had it before this study (its old defaults).
-PAPER = dict(form_factor="bunnell", pattern="fixed", max_radius_px=32.0, bias=0.05, strength=1.0, power=1.0)
+PAPER = PAPER_VARIANT
 BIG = 1000.0  # a cap no view here reaches: the whole region R fy / d
 NEW = dict(form="disk", receiver="cos", bias=0.0)
 IL = dict(pattern="interleaved", filter=True)

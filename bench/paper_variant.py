@@ -23,11 +23,11 @@ import ibao_cl
 from ibao_cl import methods
 from ibao_cl.frame import upload_frame
 from ibao_cl.gbuffer import render_gbuffer
+from ibao_cl.ibao import PAPER_VARIANT
 from ibao_cl.scenes import builtin
 from ibao_cl.timing import span_ms
 
-PAPER = {"pattern": "fixed", "form_factor": "bunnell", "max_radius_px": 32.0, "bias": 0.05, "strength": 1.0,
-         "power": 1.0}
+PAPER = PAPER_VARIANT
 CASES = {"ibao (defaults)": ("ibao", {}), "ibao (paper's variant)": ("ibao", PAPER),
          "ibao (defaults, 32 px cap)": ("ibao", {"max_radius_px": 32.0}),
          "ibao (defaults, fixed pattern)": ("ibao", {"pattern": "fixed"}),

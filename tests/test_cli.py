@@ -107,6 +107,21 @@ def test_apply(tmp_path, kind, extra):
     assert np.all(read_depth(out) == 1.0)  # a plane facing the camera is open
 
 
+@pytest.mark.parametrize("link", [False, True])
+def test_apply_never_writes_over_its_input(tmp_path, capsys, link):
+    """apply IN --out IN (or --out a link to IN) is refused; the depth map is left as it was."""
+    source = tmp_path / "victim.npy"
+    depth = np.full((12, 16), 3.0, np.float32)
+    np.save(source, depth)
+    out = source
+    if link:
+        out = tmp_path / "alias.npy"
+        out.symlink_to(source)
+    assert cli.main(["apply", str(source), "--fov", "60", "--out", str(out)]) == 2
+    assert "is the input file" in capsys.readouterr().err
+    assert np.array_equal(np.load(source), depth)
+
+
 def test_compare_writes_the_sheet_and_the_figures(tmp_path, capsys):
     sheet, figures = tmp_path / "sheet.png", tmp_path / "figures.json"
     assert cli.main(["compare", "--scene", "crease", "--size", "64x36", "--samples", "4,8", "--rays", "16",

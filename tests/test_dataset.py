@@ -195,20 +195,20 @@ def test_stopping_early_frees_the_device_threads_which_the_next_run_reuses(frame
         time.sleep(0.01)
 
 
-def test_a_pipeline_that_refuses_a_keyword_falls_back_to_the_public_function(monkeypatch, frames, rt):
-    name = "ibao"
-    original = methods.METHODS[name]
+def test_keyword_values_are_checked_before_any_frame_is_read(frames):
+    """map_frames runs the method's own checks up front: a bad value is the method's error, no frame is read."""
+    read = []
 
-    def pipeline(frame, keywords, out):
-        if "strength" in keywords:
-            raise InputTypeError("unexpected parameters ['strength']")
-        return original.pipeline(frame, keywords, out)
+    def source():
+        for depth in frames[:3]:
+            read.append(1)
+            yield depth
 
-    monkeypatch.setitem(methods.METHODS, name, methods.Method(
-        original.name, original.label, original.function, original.kernels, original.main, pipeline))
-    with pytest.warns(RuntimeWarning, match="pipeline does not take"):
-        got = list(ibao_cl.map_frames(frames[:4], CAMERA, devices=ibao_cl.Runtime("pocl"), strength=0.5, **PARAMS))
-    assert_bits(got, per_frame("ibao", frames[:4], rt, strength=0.5, **PARAMS))
+    with pytest.raises(InputError, match="strength"):
+        next(ibao_cl.map_frames(source(), CAMERA, strength=-1.0, **PARAMS))
+    with pytest.raises(InputError, match="blur_radius"):
+        next(ibao_cl.map_frames(source(), CAMERA, method="gtao", blur=False, blur_radius=99))
+    assert read == []
 
 
 # ---- the file job (apply --out-dir) ----------------------------------------------------------------
@@ -331,6 +331,23 @@ def test_a_corrupt_frame_is_reported_and_skipped(tree, frames, rt, capsys):
     for k in (0, 1, 2, 4, 5, 6, 7):
         np.testing.assert_array_equal(read_depth(out / f"frame_{k}.exr"), expected[f"shots/a/frame_{k}.exr"])
     assert not (out / "frame_3.exr").exists()
+
+
+def test_apply_out_dir_writes_nothing_through_links(tree, capsys):
+    """A linked sub-folder or log inside the output folder is refused: nothing lands where the link points."""
+    elsewhere = tree / "elsewhere"
+    elsewhere.mkdir()
+    out = tree / "ao"
+    out.mkdir()
+    (out / "seq").symlink_to(elsewhere, target_is_directory=True)
+    assert cli.main(["apply", str(tree / "seq.npz"), "--out-dir", str(out)]) == 2
+    assert "is a symbolic link inside the output folder" in capsys.readouterr().out
+    assert os.listdir(elsewhere) == []
+    (out / "seq").unlink()
+    (out / dataset.COMPLETE_LOG).symlink_to(elsewhere / "log.jsonl")
+    assert cli.main(["apply", str(tree / "seq.npz"), "--out-dir", str(out)]) == 2
+    assert "is a symbolic link inside the output folder" in capsys.readouterr().err
+    assert os.listdir(elsewhere) == [] and not (out / "seq").exists()
 
 
 def test_strict_stops_at_the_first_bad_frame(tree, capsys):

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 import ibao_cl
+from ibao_cl.errors import InputError
 
 NEAR, FAR = 0.1, 100.0
 DEPTHS = np.geomspace(0.11, 99.0, 40).reshape(5, 8)
@@ -82,3 +83,14 @@ def test_range_to_depth_orthographic_is_the_ray_length():
 def test_range_to_depth_checks_the_shape():
     with pytest.raises(ValueError, match="range_map has shape"):
         ibao_cl.range_to_depth(np.ones((4, 4)), ibao_cl.Camera.from_fov(8, 5, 60.0))
+
+
+@pytest.mark.parametrize("convention,values", [
+    ("reversed", [0.5, 2.0, 31.0]), ("d3d", [-0.25, 0.5]), ("gl", [0.0, 1.5]),
+])
+def test_values_outside_the_buffer_range_are_refused_with_their_span(convention, values):
+    """Linear depth (2 to 31 world units) given as a depth buffer is an error, not an image of +inf."""
+    z = np.array([values], np.float32)
+    bad = [v for v in values if not (-1.0 if convention == "gl" else 0.0) <= v <= 1.0]
+    with pytest.raises(InputError, match=rf"{len(bad)} values outside .*span {min(bad):g} to {max(bad):g}"):
+        ibao_cl.linearize_depth(z, NEAR, np.inf if convention != "gl" else FAR, convention)

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import ibao_cl
+from ibao_cl import cli, methods
 from ibao_cl.errors import InputError, InputTypeError
 
 CAMERA = ibao_cl.Camera.from_fov(16, 12, 60.0)
@@ -15,10 +16,8 @@ GAIN_RANGE = r"{} must be a finite number in \[0, 1e\+06\]"
 TOLERANCE_RANGE = r"depth_tolerance must be a finite number in \[1e-06, 1e\+06\]"
 DEPTH_RANGE = r"depth has \d+ pixels? with a surface outside the supported range \[0.0001, 1e\+06\] world units"
 INTEGER_DEPTH = r"depth holds integers .* depth.astype\(np.float32\) \* metres_per_unit"
-METHODS = {
-    "ssao": ibao_cl.ssao,
-    "ibao": ibao_cl.ibao,
-}
+#: Every public method function of the registry (ssao and ssao-raw share one).
+METHODS = {m.function.__name__: m.function for m in methods.METHODS.values()}
 
 
 @pytest.mark.parametrize("method", METHODS.values(), ids=METHODS.keys())
@@ -51,8 +50,8 @@ def test_bad_normals(method, normals, message):
 
 @pytest.mark.parametrize("method", METHODS.values(), ids=METHODS.keys())
 @pytest.mark.parametrize("kwargs,message", [
-    ({"samples": 0}, "samples must be between 1 and 256"),
-    ({"samples": 257}, "samples must be between 1 and 256"),
+    ({"samples": 0}, r"samples must be between [12] and 256"),
+    ({"samples": 257}, r"samples must be between [12] and 256"),
     ({"samples": 4.0}, "samples must be an integer"),
     ({"samples": True}, "samples must be an integer"),
     ({"radius": 0.0}, RADIUS_RANGE),
@@ -178,3 +177,29 @@ def test_depth_outside_the_range(method, value):
     seen = re.escape(f"(values {value:.3g} to {value:.3g})")
     with pytest.raises(InputError, match=DEPTH_RANGE + f" {seen}.*scale-invariant"):
         method(depth, CAMERA)
+
+
+@pytest.mark.parametrize("call,message", [
+    (lambda: ibao_cl.profile("ibao", np.ones(12), CAMERA), "depth must be a 2-D array"),
+    (lambda: ibao_cl.profile("ibao", np.float32(3.0), CAMERA), "depth must be a 2-D array"),
+    (lambda: ibao_cl.profile("ibao", DEPTH, CAMERA, preset="bogus"), "preset must be one of"),
+    (lambda: ibao_cl.profile("ibao", DEPTH, CAMERA, depth_bins=0), "depth_bins must be a positive integer"),
+])
+def test_profile_errors_are_the_library_errors(call, message):
+    with pytest.raises(InputError, match=message):
+        call()
+
+
+@pytest.mark.parametrize("value", ["50", b"50", True, [50.0], None])
+def test_camera_intrinsics_must_be_numbers(value):
+    with pytest.raises(InputTypeError, match="Camera fx must be a number"):
+        ibao_cl.Camera(16, 12, value, 50.0, 8.0, 6.0)
+    assert ibao_cl.Camera(16, 12, np.float32(50.0), np.array(50.0), 8, 6).fx == 50.0
+
+
+def test_a_device_list_that_names_nothing_is_a_usage_error(tmp_path, capsys):
+    np.save(tmp_path / "d.npy", DEPTH)
+    assert cli.main(["apply", str(tmp_path / "d.npy"), "--fov", "60", "--devices", ",,", "--out-dir",
+                     str(tmp_path / "o")]) == 2
+    assert "--devices ',,' names nothing" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()

@@ -68,12 +68,13 @@ def test_ibao_trace(scene, camera, emitter):
     record = []
     params = IBAOParams.check(radius=1.2, samples=10, max_radius_px=9.0, emitter=emitter)
     twin = twins.ibao(depth, camera, packed, disk_pattern(10), radius=1.2, max_radius_px=9.0, bias=params.bias,
-                      strength=params.strength, emitter=emitter, combine=params.combine, record=record)
+                      strength=params.strength, emitter=emitter, combine=params.combine, record=record,
+                      filtered=False)
     _check(run, record, camera)
-    assert np.array_equal(run.output, twin)
+    assert np.array_equal(run.output, twin)  # the sampling pass's own output, before the de-interleaving passes
     untraced = ibao_cl.ibao(depth, camera, normals=normals, radius=1.2, samples=10, max_radius_px=9.0,
-                            emitter=emitter)
-    assert np.array_equal(run.output, untraced)
+                            emitter=emitter)  # the method: this pass, then the de-interleaving passes
+    assert np.array_equal(twins.ibao_deinterleave(run.output, np.asarray(depth, np.float32)), untraced)
 
 
 @pytest.mark.parametrize("scene", SCENES)
@@ -285,7 +286,7 @@ def test_ibao_slots_are_the_sample_instructions_with_padding_rows():
     run = trace_kernel("ibao", depth, WIDE, normals=normals, params=params)
     record = []
     twin = twins.ibao(depth, WIDE, packed, disk_pattern(10), radius=1.2, max_radius_px=9.0, bias=params.bias,
-                      strength=params.strength, combine=params.combine, record=record)
+                      strength=params.strength, combine=params.combine, record=record, filtered=False)
     _check(run, record, WIDE)
     assert np.array_equal(run.output, twin)
 

@@ -353,7 +353,8 @@ def ibao_surfels(depth, camera: Camera, packed, record=None):
 
 
 def ibao(depth, camera: Camera, packed, pattern, *, radius, max_radius_px, bias, strength,
-         emitter="solid", combine="sum", form_factor=None, interleaved=None, power=None, record=None):
+         emitter="solid", combine="sum", form_factor=None, interleaved=None, power=None, record=None,
+         filtered=True):
     """Twin of the IBAO pass (section V): surfels, the kernel, the filter; (H, W) float32.
 
     ``pattern`` is the fixed pattern (``disk_pattern(N)``); with
@@ -361,7 +362,8 @@ def ibao(depth, camera: Camera, packed, pattern, *, radius, max_radius_px, bias,
     instead and the de-interleaving filter (:func:`ibao_deinterleave`)
     follows.  ``record`` receives the ``ibao`` kernel's fetches (not the
     filter's).  ``form_factor``, ``interleaved`` and ``power`` default to the
-    library's defaults.
+    library's defaults; ``filtered=False`` stops before the filter (the ``ibao``
+    kernel's own output).
     """
     from ibao_cl.ibao import BUNNELL_RECEIVER_GAIN, POWER_STEPS, TILE_SLOTS, IBAOParams, interleaved_patterns
 
@@ -446,7 +448,7 @@ def ibao(depth, camera: Camera, packed, pattern, *, radius, max_radius_px, bias,
             if eighths % POWER_STEPS & bit:
                 accessible = accessible * root
         raw = np.where(surf, accessible, F(1))
-    return ibao_deinterleave(raw, depth) if interleaved else raw
+    return ibao_deinterleave(raw, depth) if interleaved and filtered else raw
 
 
 def ibao_deinterleave(ao, depth):

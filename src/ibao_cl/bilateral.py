@@ -4,15 +4,24 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass, replace
+from typing import Any, Callable
 
 import numpy as np
 
 from . import _checks
 from .camera import Camera
+from .errors import InputTypeError
 from .frame import DeviceFrame, upload_frame
 from .tracing import trace_switches
 
 MAX_RADIUS = 8
+#: Defaults of the filter: a 5 x 5 window (covering the 4 x 4 noise tiles), zero weight at a 10 % depth step,
+#: and with normals the normal term ``max(0, n_p . n_q) ** 8``.
+RADIUS = 2
+DEPTH_TOLERANCE = 0.1
+NORMAL_POWER = 8
+#: The filtered methods (SSAO, HBAO, GTAO, VBAO + bilateral) filter by depth alone.
+METHOD_NORMAL_POWER = 0
 
 
 @functools.lru_cache(maxsize=None)
@@ -35,7 +44,8 @@ class BilateralParams:
     normal_power: int
 
     @classmethod
-    def check(cls, *, radius=2, sigma=None, depth_tolerance=0.1, normal_power=0) -> BilateralParams:
+    def check(cls, *, radius=RADIUS, sigma=None, depth_tolerance=DEPTH_TOLERANCE,
+              normal_power=NORMAL_POWER) -> BilateralParams:
         radius = _checks.integer("radius", radius, 1, MAX_RADIUS)
         return cls(
             radius=radius,
@@ -69,40 +79,56 @@ def enqueue_bilateral(frame: DeviceFrame, params: BilateralParams, ao_in, out, *
     )
 
 
-def enqueue_filtered(enqueue_pass, frame: DeviceFrame, params, blur: BilateralParams, out, *, tag: str,
-                     wait_for=None) -> list:
-    """A noisy sampling pass into a pooled buffer, then this filter into ``out``; returns both events.
+def method_filter(*, blur_radius=RADIUS, depth_tolerance=DEPTH_TOLERANCE, sigma=None,
+                  normal_power=METHOD_NORMAL_POWER) -> BilateralParams:
+    """The filter as the filtered methods run it, in their keywords (``blur_radius`` is its window)."""
+    blur_radius = _checks.integer("blur_radius", blur_radius, 1, MAX_RADIUS)
+    return BilateralParams.check(radius=blur_radius, sigma=sigma, depth_tolerance=depth_tolerance,
+                                 normal_power=normal_power)
 
-    ``enqueue_pass(frame, params, out, wait_for=...)`` is the method's pass (SSAO, HBAO, GTAO, VBAO);
-    ``tag`` names its pooled intermediate buffer.
+
+@dataclass(frozen=True)
+class Filtered:
+    """A filtered method's parameters: its sampling pass's, and the filter's that follows it.
+
+    ``blur`` is None for the raw pass alone (``blur=False``).
     """
+
+    sampling: Any
+    blur: BilateralParams | None
+
+    @classmethod
+    def check(cls, sampling, *, blur=True, blur_radius=RADIUS, depth_tolerance=DEPTH_TOLERANCE) -> Filtered:
+        """``sampling`` (checked pass parameters) and the filter's keywords, checked whether or not ``blur``."""
+        if not isinstance(blur, (bool, np.bool_)):
+            raise InputTypeError(f"blur must be True or False, got {type(blur).__name__} {blur!r}")
+        params = method_filter(blur_radius=blur_radius, depth_tolerance=depth_tolerance)
+        return cls(sampling, params if blur else None)
+
+
+def enqueue_filtered(enqueue_pass: Callable[..., Any], frame: DeviceFrame, params: Filtered, out, *,
+                     tag: str) -> list:
+    """A filtered method's passes: the sampling pass, then (unless ``params.blur`` is None) the filter.
+
+    ``enqueue_pass(frame, params, out, wait_for=...)`` is the method's pass (SSAO, HBAO, GTAO, VBAO); with
+    the filter it writes a pooled buffer named ``"<tag>:raw"``.  Returns the events in order.
+    """
+    if params.blur is None:
+        return [enqueue_pass(frame, params.sampling, out)]
     raw = frame.runtime.buffer(f"{tag}:raw", frame.shape.padded_pixels * 4)
-    sampled = enqueue_pass(frame, params, raw, wait_for=wait_for)
-    return [sampled, enqueue_bilateral(frame, blur, raw, out, wait_for=[sampled])]
-
-
-def run_filtered(enqueue_pass, depth, camera: Camera, normals, params, blur: BilateralParams | None, *, device,
-                 tag: str) -> np.ndarray:
-    """Upload, the pass (then the filter, unless ``blur`` is None), download: a filtered method's call."""
-    frame = upload_frame(depth, camera, normals, device=device)
-    rt = frame.runtime
-    out = rt.buffer(f"{tag}:out", frame.shape.padded_pixels * 4)
-    if blur is None:
-        done = enqueue_pass(frame, params, out)
-    else:
-        done = enqueue_filtered(enqueue_pass, frame, params, blur, out, tag=tag)[-1]
-    return rt.download_image(out, frame.shape, wait_for=[done])
+    sampled = enqueue_pass(frame, params.sampling, raw)
+    return [sampled, enqueue_bilateral(frame, params.blur, raw, out, wait_for=[sampled])]
 
 
 def bilateral(
     ao: np.ndarray,
     depth: np.ndarray,
     *,
-    radius: int = 2,
+    radius: int = RADIUS,
     sigma: float | None = None,
-    depth_tolerance: float = 0.1,
+    depth_tolerance: float = DEPTH_TOLERANCE,
     normals: np.ndarray | None = None,
-    normal_power: int = 8,
+    normal_power: int = NORMAL_POWER,
     device=None,
 ) -> np.ndarray:
     """Edge-preserving blur of a noisy AO image guided by depth (paper section IV, Fig. 3).

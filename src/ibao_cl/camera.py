@@ -8,6 +8,7 @@ View space: camera at the origin looking down -z, +x right, +y up.  Pixel
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
@@ -31,10 +32,11 @@ def _image_side(name: str, value) -> int:
 
 def _intrinsic(name: str, value, kind: str) -> float:
     """``fx``, ``fy`` in FOCAL_RANGE; ``cx``, ``cy`` within +-PRINCIPAL_POINT_MAX (ibao_cl._checks says why)."""
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise InputTypeError(f"Camera {name} must be a number, got {value!r}") from None
+    number = isinstance(value, numbers.Real) or (isinstance(value, np.ndarray) and value.ndim == 0
+                                                 and value.dtype.kind in "iuf")
+    if isinstance(value, (bool, np.bool_)) or not number:
+        raise InputTypeError(f"Camera {name} must be a number, got {type(value).__name__} {value!r}")
+    value = float(value)
     if not math.isfinite(value):
         raise InputError(f"Camera {name} must be finite, got {value!r}")
     if name in ("fx", "fy"):

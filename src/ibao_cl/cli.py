@@ -107,8 +107,11 @@ def _int_list(text: str) -> list[int]:
     return values
 
 
-def _name_list(text: str) -> list[str]:
-    return [v.strip() for v in text.split(",") if v.strip()]
+def _name_list(text: str, flag: str = "--devices") -> list[str]:
+    names = [v.strip() for v in text.split(",") if v.strip()]
+    if not names:
+        raise UsageError(f"{flag} {text!r} names nothing; give comma-separated names")
+    return names
 
 
 # ---- shared pieces ------------------------------------------------------------------
@@ -421,6 +424,7 @@ def _cmd_apply(args) -> int:
     from .depth import linearize_depth, range_to_depth
     from .io import WRITE_FORMATS, read_depth, write_image
     _check_output_file(args.out, tuple(WRITE_FORMATS), "--out")
+    _check_not_the_input(args.out, depth_file)
     _check_depth_array(depth_file, args.channel)
     raw = read_depth(depth_file, channel=args.channel, scale=args.scale)
     if args.camera_json is not None:
@@ -445,6 +449,17 @@ def _cmd_apply(args) -> int:
     print(f"{args.out}: {args.method} of {depth_file} ({camera.width}x{camera.height}), "
           f"radius {_num(args.radius)}")
     return 0
+
+
+def _check_not_the_input(out: str, depth_file: str) -> None:
+    """Refuse an output that is the input file itself (by any path or link): it would be overwritten."""
+    try:
+        same = os.path.exists(out) and os.path.samefile(out, depth_file)
+    except OSError:
+        same = False
+    if same:
+        raise UsageError(f"--out {out} is the input file {depth_file}: writing AO there would destroy the depth "
+                         f"map; name another output file")
 
 
 def _apply_dataset(args) -> int:
@@ -511,7 +526,7 @@ def _cmd_compare(args) -> int:
     _check_output_file(args.out, (".png",), "--out (the contact sheet)")
     if args.json:
         _check_folder_writable(os.path.dirname(args.json) or ".", args.json)
-    methods = _name_list(args.methods)
+    methods = _name_list(args.methods, "--methods")
     if not methods:
         raise UsageError("--methods names no method")
     for name in methods:
@@ -571,7 +586,7 @@ def _cmd_profile(args) -> int:
 
 
 def _profile_methods(text: str) -> list[str]:
-    kernels = _name_list(text)
+    kernels = _name_list(text, "--methods")
     if not kernels:
         raise UsageError(f"--methods names no kernel; choose from {', '.join(KERNELS)}")
     for name in kernels:
@@ -690,7 +705,7 @@ def _cmd_bench(args) -> int:
 def _bench_suite(args, bench):
     """The suite of --quick (or the full one) with the command line's overrides."""
     suite = bench.QUICK if args.quick else bench.FIG5
-    methods = tuple(_name_list(args.methods)) if args.methods else None
+    methods = tuple(_name_list(args.methods, "--methods")) if args.methods else None
     if methods is not None:
         unknown = [m for m in methods if m not in METHODS]
         if unknown or not methods:

@@ -31,7 +31,6 @@ import dataclasses
 import functools
 import glob
 import hashlib
-import inspect
 import json
 import math
 import os
@@ -40,7 +39,6 @@ import re
 import sys
 import threading
 import time
-import warnings
 import weakref
 import zipfile
 from dataclasses import dataclass, field
@@ -70,8 +68,20 @@ OUTPUT_EXTENSION = {".hdr": ".exr"}
 STACK_FRAME_EXTENSION = ".npy"
 #: A 3-D ``.npy`` whose last axis is at most this long is an (H, W, C) image, not a (T, H, W) stack.
 MAX_IMAGE_CHANNELS = 4
-#: Keys of a method's public function that map_frames does not pass on.
-_NOT_PARAMETERS = ("depth", "camera", "normals", "device")
+
+
+def check_no_links(out_dir: str, path: str) -> None:
+    """Raise :class:`InputError` if ``path``, or a folder of it below ``out_dir``, is a symbolic link.
+
+    Nothing is written outside the output folder: a link inside it would lead
+    a write (or the log's append) to wherever it points.
+    """
+    current = out_dir
+    for part in os.path.relpath(path, out_dir).split(os.sep):
+        current = os.path.join(current, part)
+        if os.path.islink(current):
+            raise InputError(f"{current!r} is a symbolic link inside the output folder {out_dir!r}; outputs are "
+                             f"never written through links: remove it, or choose another --out-dir")
 
 
 # =========================================================================== planning one method
@@ -83,6 +93,7 @@ class _Plan:
 
     method: object  #: ibao_cl.methods.Method
     keywords: dict
+    params: object  #: the method's checked parameters of ``keywords``
 
     @property
     def name(self) -> str:
@@ -94,7 +105,7 @@ def _plan(method: str, params: dict) -> _Plan:
 
     ``blur`` is accepted as the public functions take it: ``blur=False`` on a
     filtered method (``ssao``) runs its raw pass (``ssao-raw``).  Values are
-    checked when a device first runs them (:meth:`_Worker._probe`).
+    checked here, by the method's own checks, before any frame is read.
     """
     from . import methods as registry
 
@@ -119,11 +130,10 @@ def _plan(method: str, params: dict) -> _Plan:
             if raw not in registry.METHODS:
                 raise InputError(f"method {m.name!r} has no unfiltered variant (blur=False)")
             m = registry.method(raw)
-    accepted = [p for p in inspect.signature(m.function).parameters if p not in _NOT_PARAMETERS and p not in m.fixed]
-    unknown = sorted(set(keywords) - set(accepted))
+    unknown = sorted(set(keywords) - set(m.keywords))
     if unknown:
-        raise InputTypeError(f"method {m.name!r}: unexpected parameters {unknown}; it takes {', '.join(accepted)}")
-    return _Plan(m, keywords)
+        raise InputTypeError(f"method {m.name!r}: unexpected parameters {unknown}; it takes {', '.join(m.keywords)}")
+    return _Plan(m, keywords, m.params(keywords))
 
 
 def resolve_devices(devices=None) -> list[Runtime]:
@@ -431,11 +441,6 @@ class _Engine:
             handle.wait()
 
 
-#: Per Runtime, what :meth:`_Worker._probe` found for (method, keywords, kind): True to run frames directly.
-_PROBED: "weakref.WeakKeyDictionary[Runtime, dict]" = weakref.WeakKeyDictionary()
-_PROBED_LOCK = threading.Lock()
-
-
 class _PooledThread(threading.Thread):
     """A device thread that outlives one run: its per-thread queue, kernels and buffers serve the next run too."""
 
@@ -515,12 +520,10 @@ _POOL = _ThreadPool()
 
 
 class _Worker:
-    """One device's part of a run (on a pooled device thread): probes the method, keeps two frames in flight."""
+    """One device's part of a run (on a pooled device thread): keeps two frames in flight."""
 
     def __init__(self, engine: _Engine, rt: Runtime, number: int):
         self.engine, self.rt, self.number = engine, rt, number
-        self.probed: set[str] = set()  # projection kinds checked by _probe
-        self.direct: set[str] = set()  # kinds that run frame by frame through the public function
 
     def run(self) -> None:
         try:
@@ -544,50 +547,6 @@ class _Worker:
             if pending:
                 self._finish(pending.popleft())
 
-    def _probe(self, kind: str) -> None:
-        """Check the keywords on this device and that the pipeline gives the public function's bits.
-
-        Once per projection kind, a tiny frame runs through the method's
-        public function (its checks are the authority on keywords and values:
-        an error here ends the run) and through the registry's pipeline.  If
-        the pipeline refuses keywords the public function takes, or its bits
-        differ, frames run one by one through the public function instead (a
-        warning says so).
-        """
-        if kind in self.probed:
-            return
-        self.probed.add(kind)
-        plan, rt, size = self.engine.plan, self.rt, 16
-        key = (plan.name, repr(sorted(plan.keywords.items())), kind)
-        with _PROBED_LOCK:
-            known = _PROBED.setdefault(rt, {}).get(key)
-        if known is not None:
-            if known:
-                self.direct.add(kind)
-            return
-        tiny_camera = Camera(size, size, 12.0, 12.0, size / 2, size / 2, kind=kind)
-        yy, xx = np.mgrid[0:size, 0:size]
-        tiny = (2.0 + 0.05 * xx + 0.5 * (yy > size // 2)).astype(np.float32)
-        tiny[0, 0] = np.inf
-        expected = plan.method.run(tiny, tiny_camera, None, device=rt, **plan.keywords)
-        try:
-            frame = upload_frame(tiny, tiny_camera, device=rt, tag="dataset:probe")
-            out = rt.buffer("dataset:probe:out", frame.shape.padded_pixels * 4)
-            events = plan.method.pipeline(frame, dict(plan.keywords), out)()
-            got = rt.download_image(out, frame.shape, wait_for=events[-1:])
-        except InputTypeError as exc:
-            self._go_direct(kind, f"its pipeline does not take these keywords ({exc})")
-        else:
-            if not np.array_equal(got.view(np.uint32), expected.view(np.uint32)):
-                self._go_direct(kind, "its pipeline's result differs from the public function's")
-        with _PROBED_LOCK:
-            _PROBED[rt][key] = kind in self.direct
-
-    def _go_direct(self, kind: str, why: str) -> None:
-        self.direct.add(kind)
-        warnings.warn(f"map_frames: method {self.engine.plan.name!r} on {self.rt.info.label}: {why}; {kind} frames "
-                      f"run one by one through its public function (no overlap)", RuntimeWarning, stacklevel=2)
-
     def _submit(self, item: _Item, count: int) -> _InFlight:
         engine, rt, plan = self.engine, self.rt, self.engine.plan
         engine.note(self.number, "submit", item.index)
@@ -595,14 +554,11 @@ class _Worker:
             depth, camera = item.load()
         except Exception as exc:  # noqa: BLE001 - this frame's error, in its place
             return _InFlight(item, error=exc)
-        self._probe(getattr(camera, "kind", "perspective"))  # a bad keyword value ends the run: not caught
         try:
-            if camera.kind in self.direct:
-                return _InFlight(item, ao=plan.method.run(depth, camera, None, device=rt, **plan.keywords))
             tag = f"dataset:{count % SLOTS}"
             frame, copied = _upload(depth, camera, rt, tag)
             out = rt.buffer(f"{tag}:out", frame.shape.padded_pixels * 4)
-            passes = plan.method.pipeline(frame, dict(plan.keywords), out)()
+            passes = plan.method.enqueue(frame, plan.params, out)
             ao, done = _enqueue_download(rt, out, frame.shape, passes[-1:])
             events = {"upload": copied, "normals": frame.events, "passes": passes, "download": done} \
                 if engine.trace is not None else {}
@@ -1120,6 +1076,7 @@ class FileJob:
         """
         lines = "".join(r.log_line(self.out_dir) + "\n" for r in records if r.status == "written")
         if lines:
+            check_no_links(self.out_dir, self.log_path)
             with open(self.log_path, "a+b") as handle:
                 handle.seek(0, os.SEEK_END)
                 if handle.tell():
@@ -1163,6 +1120,7 @@ class FileJob:
             error = result.error
             if error is None:
                 try:
+                    check_no_links(self.out_dir, frame.output)
                     os.makedirs(os.path.dirname(frame.output), exist_ok=True)
                     write_image(frame.output, result.ao)
                     size, mtime = _stat_key(frame.output)
@@ -1182,6 +1140,7 @@ class FileJob:
     def run(self, devices=None, *, strict: bool = False, progress: Progress | None = None) -> JobSummary:
         """Compute every frame whose output is not complete, here, on ``devices``; the summary."""
         runtimes = resolve_devices(devices)
+        check_no_links(self.out_dir, self.log_path)
         todo, done = self.pending()
         books = Bookkeeper(self, len(self.frames), len(done), strict, progress)
         books.summary.devices = [rt.info.label for rt in runtimes]

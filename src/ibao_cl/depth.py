@@ -35,8 +35,10 @@ def linearize_depth(z: np.ndarray, near: float, far: float, convention: str) -> 
     -------
     float32 ndarray
         Linear depth; values on the far plane (the cleared buffer: 1 for
-        ``"gl"`` and ``"d3d"``, 0 for ``"reversed"``), outside the range, or
-        NaN become ``+inf`` (no geometry).
+        ``"gl"`` and ``"d3d"``, 0 for ``"reversed"``) and non-finite values
+        become ``+inf`` (no geometry).  Finite values outside the
+        convention's range ([-1, 1] or [0, 1]) are an :class:`InputError`
+        (linear depth given as a depth buffer, say).
 
     References
     ----------
@@ -52,6 +54,7 @@ def linearize_depth(z: np.ndarray, near: float, far: float, convention: str) -> 
     if convention == "gl" and not np.isfinite(f):
         raise InputError("far must be finite for the 'gl' convention")
     z = np.asarray(as_image(z, "z", ndim=2), dtype=np.float64)
+    _check_buffer_range(z, convention)
     with np.errstate(divide="ignore", invalid="ignore"):
         if convention == "gl":
             d = 2.0 * n * f / (f + n - z * (f - n))
@@ -63,6 +66,21 @@ def linearize_depth(z: np.ndarray, near: float, far: float, convention: str) -> 
             d = n / z if not np.isfinite(f) else n * f / (n + z * (f - n))
             valid = (z > 0.0) & (z <= 1.0)
     return np.where(valid, d, np.inf).astype(np.float32)
+
+
+#: The range of each convention's depth-buffer values.
+BUFFER_RANGE = {"gl": (-1.0, 1.0), "d3d": (0.0, 1.0), "reversed": (0.0, 1.0)}
+
+
+def _check_buffer_range(z: np.ndarray, convention: str) -> None:
+    low, high = BUFFER_RANGE[convention]
+    outside = np.isfinite(z) & ((z < low) | (z > high))
+    if outside.any():
+        bad = z[outside]
+        raise InputError(
+            f"z has {int(outside.sum())} values outside [{low:g}, {high:g}], the range of a {convention!r} depth "
+            f"buffer (they span {bad.min():g} to {bad.max():g}); linear view depth needs no conversion "
+            f"(--depth-kind linear)")
 
 
 def range_to_depth(range_map: np.ndarray, camera: Camera) -> np.ndarray:

@@ -14,10 +14,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import _checks
-from .bilateral import BilateralParams, run_filtered
+from .bilateral import DEPTH_TOLERANCE as BLUR_DEPTH_TOLERANCE, RADIUS as BLUR_RADIUS
+from .bilateral import Filtered, enqueue_filtered
 from .camera import Camera
 from .errors import InputError
 from .frame import DeviceFrame
+from .pipeline import run
 from .tracing import trace_switches
 
 MAX_SAMPLES = 256
@@ -190,6 +192,11 @@ def enqueue_gtao(frame: DeviceFrame, params: GTAOParams, out, *, trace=None, wai
     return enqueue_horizon("gtao", frame, params, out, trace=trace, wait_for=wait_for)
 
 
+def enqueue_gtao_method(frame: DeviceFrame, params: Filtered, out) -> list:
+    """The passes of :func:`gtao` on a resident frame: raw GTAO, then the filter unless ``blur=False``."""
+    return enqueue_filtered(enqueue_gtao, frame, params, out, tag="gtao")
+
+
 def gtao(
     depth: np.ndarray,
     camera: Camera,
@@ -202,8 +209,8 @@ def gtao(
     thin_occluders: float = THIN_OCCLUDERS,
     power: float = POWER,
     blur: bool = True,
-    blur_radius: int = 2,
-    depth_tolerance: float = 0.1,
+    blur_radius: int = BLUR_RADIUS,
+    depth_tolerance: float = BLUR_DEPTH_TOLERANCE,
     tile: int = 4,
     device=None,
 ) -> np.ndarray:
@@ -285,7 +292,7 @@ def gtao(
     F. Strugar, XeGTAO, Intel Corporation, 2021, https://github.com/GameTechDev/XeGTAO.
     M. Abramowitz, I. Stegun, Handbook of Mathematical Functions, 4.4.45 (acos).
     """
-    params = GTAOParams.check(radius=radius, samples=samples, steps=steps, falloff=falloff,
-                              thin_occluders=thin_occluders, power=power, tile=tile)
-    blur_params = BilateralParams.check(radius=blur_radius, depth_tolerance=depth_tolerance) if blur else None
-    return run_filtered(enqueue_gtao, depth, camera, normals, params, blur_params, device=device, tag="gtao")
+    sampling = GTAOParams.check(radius=radius, samples=samples, steps=steps, falloff=falloff,
+                                thin_occluders=thin_occluders, power=power, tile=tile)
+    params = Filtered.check(sampling, blur=blur, blur_radius=blur_radius, depth_tolerance=depth_tolerance)
+    return run(enqueue_gtao_method, params, depth, camera, normals, device=device, tag="gtao")

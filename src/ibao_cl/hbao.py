@@ -9,9 +9,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import _checks
-from .bilateral import BilateralParams, run_filtered
+from .bilateral import DEPTH_TOLERANCE as BLUR_DEPTH_TOLERANCE, RADIUS as BLUR_RADIUS
+from .bilateral import Filtered, enqueue_filtered
 from .camera import Camera
 from .frame import DeviceFrame
+from .pipeline import run
 from .tracing import trace_switches
 
 MAX_SAMPLES = 256
@@ -144,6 +146,11 @@ def enqueue_hbao(frame: DeviceFrame, params: HBAOParams, out, *, trace=None, wai
     )
 
 
+def enqueue_hbao_method(frame: DeviceFrame, params: Filtered, out) -> list:
+    """The passes of :func:`hbao` on a resident frame: raw HBAO, then the filter unless ``blur=False``."""
+    return enqueue_filtered(enqueue_hbao, frame, params, out, tag="hbao")
+
+
 def hbao(
     depth: np.ndarray,
     camera: Camera,
@@ -157,8 +164,8 @@ def hbao(
     strength: float = STRENGTH,
     power: float = POWER,
     blur: bool = True,
-    blur_radius: int = 2,
-    depth_tolerance: float = 0.1,
+    blur_radius: int = BLUR_RADIUS,
+    depth_tolerance: float = BLUR_DEPTH_TOLERANCE,
     tile: int = 4,
     seed: int = DEFAULT_SEED,
     device=None,
@@ -244,7 +251,7 @@ def hbao(
     L. Bavoil, M. Sainz, "Image-Space Horizon-Based Ambient Occlusion",
     ShaderX7, ch. 6.2, 2009.
     """
-    params = HBAOParams.check(radius=radius, samples=samples, directions=directions, bias=bias, falloff=falloff,
-                              strength=strength, tile=tile, seed=seed, power=power)
-    blur_params = BilateralParams.check(radius=blur_radius, depth_tolerance=depth_tolerance) if blur else None
-    return run_filtered(enqueue_hbao, depth, camera, normals, params, blur_params, device=device, tag="hbao")
+    sampling = HBAOParams.check(radius=radius, samples=samples, directions=directions, bias=bias, falloff=falloff,
+                                strength=strength, tile=tile, seed=seed, power=power)
+    params = Filtered.check(sampling, blur=blur, blur_radius=blur_radius, depth_tolerance=depth_tolerance)
+    return run(enqueue_hbao_method, params, depth, camera, normals, device=device, tag="hbao")

@@ -10,7 +10,8 @@ import numpy as np
 from . import _checks
 from .camera import Camera
 from .errors import InputError, ResourceError
-from .frame import DeviceFrame, upload_frame
+from .frame import DeviceFrame
+from .pipeline import run
 from .tracing import trace_switches
 
 MAX_SAMPLES = 256
@@ -29,6 +30,20 @@ MAX_POWER = _checks.POWER_RANGE[1]
 #: The de-interleaving filter's relative depth step of zero weight (bilateral.cl's Tukey window).
 FILTER_DEPTH_TOLERANCE = 0.1
 GOLDEN_ANGLE = np.pi * (3.0 - np.sqrt(5.0))
+#: The defaults of :func:`ibao` (tuned on the quality suite's tuning scenes: README, "Defaults";
+#: docs/TUNING.md, "IBAO estimator study").  The paper's variant is :data:`PAPER_VARIANT`.
+MAX_RADIUS_PX = 128.0
+BIAS = 0.15
+STRENGTH = 0.7
+EMITTER = "solid"
+COMBINE = "product"
+FORM_FACTOR = "disk"
+PATTERN = "interleaved"
+POWER = 1.5
+#: The paper's variant as this library had it before the tuned defaults: one fixed pattern, Bunnell's form
+#: factor, the paper's 32-pixel cap, no filter pass.
+PAPER_VARIANT = {"pattern": "fixed", "form_factor": "bunnell", "max_radius_px": 32.0, "bias": 0.05,
+                 "strength": 1.0, "power": 1.0}
 
 
 @functools.lru_cache(maxsize=None)
@@ -132,8 +147,9 @@ class IBAOParams:
     power: float
 
     @classmethod
-    def check(cls, *, radius=1.0, samples=16, max_radius_px=128.0, bias=0.15, strength=0.7, emitter="solid",
-              combine="product", form_factor="disk", pattern="interleaved", power=1.5) -> IBAOParams:
+    def check(cls, *, radius=1.0, samples=16, max_radius_px=MAX_RADIUS_PX, bias=BIAS, strength=STRENGTH,
+              emitter=EMITTER, combine=COMBINE, form_factor=FORM_FACTOR, pattern=PATTERN,
+              power=POWER) -> IBAOParams:
         """Checked parameters; the defaults are :func:`ibao`'s (tuned: README, "Defaults")."""
         if form_factor not in FORM_FACTORS:
             raise InputError(f"form_factor must be one of {FORM_FACTORS}, got {form_factor!r}")
@@ -358,6 +374,15 @@ def enqueue_deinterleave_pass(frame: DeviceFrame, params: IBAOParams, axis: str,
                   wait_for=list(frame.events) + list(wait_for or []))
 
 
+def enqueue_ibao_method(frame: DeviceFrame, params: IBAOParams, out) -> list:
+    """The passes of :func:`ibao` on a resident frame, their events in order: the surfels, the sampling
+    pass and, with the interleaved pattern, the two de-interleaving passes."""
+    surfels = frame.runtime.buffer("ibao:surfels", frame.shape.padded_pixels * 8)
+    events = [enqueue_surfels(frame, params, surfels)]
+    enqueue_ibao(frame, params, out, surfels=surfels, wait_for=events[:1], events=events)
+    return events
+
+
 def ibao(
     depth: np.ndarray,
     camera: Camera,
@@ -365,14 +390,14 @@ def ibao(
     normals: np.ndarray | None = None,
     radius: float = 1.0,
     samples: int = 16,
-    max_radius_px: float = 128.0,
-    bias: float = 0.15,
-    strength: float = 0.7,
-    emitter: str = "solid",
-    combine: str = "product",
-    form_factor: str = "disk",
-    pattern: str = "interleaved",
-    power: float = 1.5,
+    max_radius_px: float = MAX_RADIUS_PX,
+    bias: float = BIAS,
+    strength: float = STRENGTH,
+    emitter: str = EMITTER,
+    combine: str = COMBINE,
+    form_factor: str = FORM_FACTOR,
+    pattern: str = PATTERN,
+    power: float = POWER,
     device=None,
 ) -> np.ndarray:
     """Image-based ambient occlusion of a depth map (Sajko & Mihajlovic, section V).
@@ -472,8 +497,4 @@ def ibao(
         strength=strength, emitter=emitter, combine=combine, form_factor=form_factor, pattern=pattern,
         power=power,
     )
-    frame = upload_frame(depth, camera, normals, device=device)
-    rt = frame.runtime
-    out = rt.buffer("ibao:out", frame.shape.padded_pixels * 4)
-    done = enqueue_ibao(frame, params, out)
-    return rt.download_image(out, frame.shape, wait_for=[done])
+    return run(enqueue_ibao_method, params, depth, camera, normals, device=device, tag="ibao")

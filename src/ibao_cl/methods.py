@@ -24,15 +24,17 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .bilateral import BilateralParams, bilateral_trace_stride, enqueue_bilateral, enqueue_filtered
-from .ibao import (DEINTERLEAVE_AXES, DEINTERLEAVE_TRACE_STRIDE, SURFELS_TRACE_STRIDE, IBAOParams,
-                   enqueue_deinterleave_pass, enqueue_ibao, enqueue_surfels, ibao, ibao_trace_stride)
-from .ssao import SSAOParams, enqueue_ssao, ssao, ssao_trace_stride
-from .vbao import VBAOParams, enqueue_vbao, vbao, vbao_trace_stride
+from .bilateral import Filtered, bilateral_trace_stride, enqueue_bilateral, method_filter
 from .errors import InputError, InputTypeError
 from .frame import RECONSTRUCT_TRACE_STRIDE, DeviceFrame, enqueue_normals
-from .gtao import GTAOParams, enqueue_gtao, gtao, gtao_trace_stride
-from .hbao import HBAOParams, enqueue_hbao, hbao, hbao_trace_stride
+from .gtao import GTAOParams, enqueue_gtao, enqueue_gtao_method, gtao, gtao_trace_stride
+from .hbao import HBAOParams, enqueue_hbao, enqueue_hbao_method, hbao, hbao_trace_stride
+from .ibao import (DEINTERLEAVE_AXES, DEINTERLEAVE_TRACE_STRIDE, SURFELS_TRACE_STRIDE, IBAOParams,
+                   enqueue_deinterleave_pass, enqueue_ibao, enqueue_ibao_method, enqueue_surfels, ibao,
+                   ibao_trace_stride)
+from .pipeline import Enqueue, keywords_of
+from .ssao import SSAOParams, enqueue_ssao, enqueue_ssao_method, ssao, ssao_trace_stride
+from .vbao import VBAOParams, enqueue_vbao, enqueue_vbao_method, vbao, vbao_trace_stride
 
 
 @dataclass(frozen=True)
@@ -62,11 +64,12 @@ class Kernel:
 class Method:
     """One way of computing AO, as every command and the bench run it.
 
-    ``run(depth, camera, normals, **keywords)`` is the public function;
-    ``pipeline(frame, keywords, out)`` returns a function that enqueues the
-    method's passes on a resident frame into ``out`` and returns their events
-    in order -- exactly the passes the public function enqueues, so that the
-    bench times what a user's call runs.
+    ``function(depth, camera, normals=, **keywords)`` is the public function;
+    ``check(keywords)`` makes its checked parameters (the function's own
+    checks) and ``enqueue(frame, params, out)`` enqueues its passes -- the
+    very function the public function runs (:mod:`ibao_cl.pipeline`), so the
+    bench times what a user's call runs.  ``keywords`` are those ``check``
+    takes, read off the parameters classes.
     """
 
     name: str
@@ -74,12 +77,26 @@ class Method:
     function: Callable[..., np.ndarray]
     kernels: tuple[str, ...]
     main: str
-    pipeline: Callable[..., Callable[[], list]]
+    check: Callable[[dict], Any]
+    enqueue: Enqueue
+    keywords: tuple[str, ...]
     fixed: dict = field(default_factory=dict)  #: keywords the method fixes (``ssao-raw``: blur=False)
     #: Division + square-root pairs per sample in the main kernel's loop, counted in its source (a
     #: division and a square root count half a pair each): the arithmetic that bounds it on CPUs,
     #: which the bench compares with the device's div+sqrt ceiling.
     div_sqrt_per_sample: float = 1.0
+
+    def params(self, keywords: dict):
+        """The checked parameters of ``keywords`` (the method's fixed ones may not be given)."""
+        fixed = set(keywords) & set(self.fixed)
+        if fixed:
+            raise InputTypeError(f"method {self.name!r} fixes {', '.join(f'{k}={self.fixed[k]!r}' for k in fixed)}")
+        return self.check({**pick(keywords, self.keywords, ignored=()), **self.fixed})
+
+    def pipeline(self, frame: DeviceFrame, keywords: dict, out) -> Callable[[], list]:
+        """A function that enqueues the method's passes on resident ``frame`` into ``out`` (their events)."""
+        params = self.params(keywords)
+        return lambda: self.enqueue(frame, params, out)
 
     def run(self, depth, camera, normals=None, **keywords) -> np.ndarray:
         """The AO of one depth map: the public function with this method's fixed keywords."""
@@ -109,7 +126,6 @@ def method(name: str) -> Method:
     return METHODS[name]
 
 
-
 def kernel(name: str) -> Kernel:
     """The registered :class:`Kernel` called ``name`` (a method name is refused with its kernels listed)."""
     if name in KERNELS:
@@ -130,14 +146,10 @@ def pick(keywords: dict, names: tuple[str, ...], *, ignored: tuple[str, ...] = (
 
 # --- Filtered methods: a noisy sampling pass, then the bilateral filter (paper Fig. 3) ------------------
 
-#: The filter's keywords as the filtered methods' public functions name them (its window is ``blur_radius``).
-BLUR_KEYS = {"blur_radius": "radius", "sigma": "sigma", "depth_tolerance": "depth_tolerance",
-             "normal_power": "normal_power"}
-
-
-def _blur_params(keywords: dict, ignored: tuple[str, ...] = ()) -> BilateralParams:
-    picked = pick(keywords, tuple(BLUR_KEYS), ignored=ignored)
-    return BilateralParams.check(**{BLUR_KEYS[k]: v for k, v in picked.items()})
+#: The filter's keywords as the filtered methods take them (``blur``, ``blur_radius``, ``depth_tolerance``),
+#: and as its kernel takes them (also ``sigma`` and ``normal_power``).
+FILTER_KEYWORDS = keywords_of(Filtered.check)
+FILTER_KERNEL_KEYWORDS = keywords_of(method_filter)
 
 
 def _filter_input(tag: str, ao, frame: DeviceFrame, default: Callable[[Any], list]):
@@ -160,7 +172,7 @@ def _bilateral_input(frame: DeviceFrame, params, ao):
 
 
 KERNELS["bilateral"] = Kernel(
-    "bilateral", (4, 4, 4), lambda keywords: _blur_params(keywords, ignored=("radius", "samples")),
+    "bilateral", (4, 4, 4), lambda keywords: method_filter(**pick(keywords, FILTER_KERNEL_KEYWORDS)),
     bilateral_trace_stride,
     lambda frame, p, state, out, trace, wait_for: enqueue_bilateral(frame, p, state, out, trace=trace,
                                                                     wait_for=wait_for),
@@ -168,82 +180,65 @@ KERNELS["bilateral"] = Kernel(
 )
 
 
-def register_filtered(name: str, label: str, function: Callable[..., np.ndarray], params_class, keys: tuple,
-                      enqueue_pass: Callable[..., Any], trace_stride: Callable, *, div_sqrt_per_sample: float) -> None:
+def register_filtered(name: str, label: str, function: Callable[..., np.ndarray], params_class,
+                      enqueue_method: Enqueue, enqueue_pass: Callable[..., Any], trace_stride: Callable, *,
+                      div_sqrt_per_sample: float) -> None:
     """Register ``name`` (the pass then the bilateral filter), ``name-raw`` (the pass alone) and kernel ``name-raw``.
 
-    ``function`` is the public function (with ``blur=``), ``params_class.check``
-    takes ``keys``, and ``enqueue_pass(frame, params, out, trace=, wait_for=)``
-    enqueues the sampling pass.
+    ``function`` is the public function (with ``blur=``); its parameters are
+    :class:`~ibao_cl.bilateral.Filtered` of ``params_class`` and its passes
+    ``enqueue_method``; ``enqueue_pass(frame, params, out, trace=, wait_for=)``
+    enqueues the sampling pass alone (the profiler's kernel).
     """
     raw_name = f"{name}-raw"
+    pass_keywords = keywords_of(params_class.check)
 
-    def check(keywords: dict):
-        return params_class.check(**pick(keywords, keys, ignored=tuple(BLUR_KEYS)))
+    def check(keywords: dict) -> Filtered:
+        sampling = params_class.check(**{k: v for k, v in keywords.items() if k in pass_keywords})
+        return Filtered.check(sampling, **{k: v for k, v in keywords.items() if k in FILTER_KEYWORDS})
 
-    def pipeline(blur: bool):
-        def build(frame: DeviceFrame, keywords: dict, out) -> Callable[[], list]:
-            params = check(keywords)
-            if not blur:
-                return lambda: [enqueue_pass(frame, params, out)]
-            blur_params = _blur_params(keywords, ignored=keys)
-            return lambda: enqueue_filtered(enqueue_pass, frame, params, blur_params, out,
-                                            tag=f"pipeline:{raw_name}")
-        return build
+    def check_pass(keywords: dict):
+        return params_class.check(**pick(keywords, pass_keywords, ignored=FILTER_KERNEL_KEYWORDS))
 
+    every = pass_keywords + FILTER_KEYWORDS
     register(
-        Method(raw_name, f"{label} raw", function, (raw_name,), raw_name, pipeline(False), fixed={"blur": False},
+        Method(raw_name, f"{label} raw", function, (raw_name,), raw_name, check, enqueue_method,
+               tuple(k for k in every if k != "blur"), fixed={"blur": False},
                div_sqrt_per_sample=div_sqrt_per_sample),
-        Kernel(raw_name, (4, 4, 4), check, trace_stride,
+        Kernel(raw_name, (4, 4, 4), check_pass, trace_stride,
                lambda frame, p, state, out, trace, wait_for: enqueue_pass(frame, p, out, trace=trace,
                                                                           wait_for=wait_for)),
     )
-    register(Method(name, f"{label} + bilateral", function, (raw_name, "bilateral"), raw_name, pipeline(True),
-                    div_sqrt_per_sample=div_sqrt_per_sample))
+    register(Method(name, f"{label} + bilateral", function, (raw_name, "bilateral"), raw_name, check,
+                    enqueue_method, every, div_sqrt_per_sample=div_sqrt_per_sample))
 
 
 # SSAO (paper section IV), the paper's traditional baseline.
-register_filtered("ssao", "SSAO", ssao, SSAOParams,
-                  ("radius", "samples", "bias", "intensity", "tile", "seed", "power"), enqueue_ssao, ssao_trace_stride, div_sqrt_per_sample=1.0)
+register_filtered("ssao", "SSAO", ssao, SSAOParams, enqueue_ssao_method, enqueue_ssao, ssao_trace_stride,
+                  div_sqrt_per_sample=1.0)
 
 # HBAO (Bavoil, Sainz & Dimitrov 2008): horizons marched along rotated screen directions.
-register_filtered("hbao", "HBAO", hbao, HBAOParams,
-                  ("radius", "samples", "directions", "bias", "falloff", "strength", "tile", "seed", "power"),
-                  enqueue_hbao, hbao_trace_stride, div_sqrt_per_sample=1.5)
+register_filtered("hbao", "HBAO", hbao, HBAOParams, enqueue_hbao_method, enqueue_hbao, hbao_trace_stride,
+                  div_sqrt_per_sample=1.5)
 
 # GTAO (Jimenez et al. 2016, with XeGTAO's practical choices): horizons per view-space slice, integrated
 # in closed form against the projected normal.
-register_filtered("gtao", "GTAO", gtao, GTAOParams,
-                  ("radius", "samples", "steps", "falloff", "thin_occluders", "power", "tile"),
-                  enqueue_gtao, gtao_trace_stride, div_sqrt_per_sample=1.3)
+register_filtered("gtao", "GTAO", gtao, GTAOParams, enqueue_gtao_method, enqueue_gtao, gtao_trace_stride,
+                  div_sqrt_per_sample=1.3)
 
 # VBAO (Therrien, Levesque & Gilet 2023): GTAO's slices with a visibility bitmask of sectors, so that light
 # passes behind objects thinner than `thickness`.
-register_filtered("vbao", "VBAO", vbao, VBAOParams,
-                  ("radius", "samples", "thickness", "steps", "falloff", "power", "tile"),
-                  enqueue_vbao, vbao_trace_stride, div_sqrt_per_sample=4.2)
+register_filtered("vbao", "VBAO", vbao, VBAOParams, enqueue_vbao_method, enqueue_vbao, vbao_trace_stride,
+                  div_sqrt_per_sample=4.2)
 
 
 # --- IBAO (paper section V) -------------------------------------------------------------------------------
 
-IBAO_KEYS = ("radius", "samples", "max_radius_px", "bias", "strength", "emitter", "combine", "form_factor", "pattern",
-             "power")
+IBAO_KEYWORDS = keywords_of(IBAOParams.check)
 
 
 def _ibao_params(keywords: dict) -> IBAOParams:
-    return IBAOParams.check(**pick(keywords, IBAO_KEYS, ignored=()))
-
-
-def _ibao_pipeline(frame: DeviceFrame, keywords: dict, out) -> Callable[[], list]:
-    params = _ibao_params(keywords)
-    surfels = frame.runtime.buffer("pipeline:ibao:surfels", frame.shape.padded_pixels * 8)
-
-    def enqueue() -> list:
-        events = [enqueue_surfels(frame, params, surfels)]
-        enqueue_ibao(frame, params, out, surfels=surfels, wait_for=events[:1], events=events)
-        return events
-
-    return enqueue
+    return IBAOParams.check(**pick(keywords, IBAO_KEYWORDS, ignored=()))
 
 
 def _surfels_ready(frame: DeviceFrame, params, ao):
@@ -256,7 +251,7 @@ def _ibao_kernel(tile: bool) -> Kernel:
         "ibao-tiled" if tile else "ibao", (8, 4, 4), _ibao_params,
         lambda frame, p: ibao_trace_stride(frame, p, tile),
         lambda frame, p, surfels, out, trace, wait_for: enqueue_ibao(
-            frame, p, out, surfels=surfels, tile=tile, trace=trace, wait_for=wait_for),
+            frame, p, out, surfels=surfels, tile=tile, trace=trace, deinterleave=False, wait_for=wait_for),
         prepare=_surfels_ready, lanes=1 if tile else None,
     )
 
@@ -288,7 +283,7 @@ def _deinterleave_kernel(axis: str) -> Kernel:
 register(
     Method("ibao", "IBAO", ibao,
            ("ibao-surfels", "ibao", *(f"ibao-deinterleave-{axis}" for axis in DEINTERLEAVE_AXES)), "ibao",
-           _ibao_pipeline, div_sqrt_per_sample=1.0),
+           _ibao_params, enqueue_ibao_method, IBAO_KEYWORDS, div_sqrt_per_sample=1.0),
     Kernel("ibao-surfels", (4, 4, 4), _ibao_params, lambda frame, p: SURFELS_TRACE_STRIDE,
            lambda frame, p, state, out, trace, wait_for: enqueue_surfels(frame, p, out, trace=trace,
                                                                                 wait_for=wait_for),

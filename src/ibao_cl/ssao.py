@@ -8,9 +8,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import _checks
-from .bilateral import BilateralParams, run_filtered
+from .bilateral import DEPTH_TOLERANCE as BLUR_DEPTH_TOLERANCE, RADIUS as BLUR_RADIUS
+from .bilateral import Filtered, enqueue_filtered
 from .camera import Camera
 from .frame import DeviceFrame
+from .pipeline import run
 from .tracing import trace_switches
 
 MAX_SAMPLES = 256
@@ -19,6 +21,8 @@ MAX_SAMPLES = 256
 MIN_ELEVATION_COS = 0.15
 #: Seed of the fixed sample kernel and rotation tile.
 DEFAULT_SEED = 2011
+#: Side of the rotation tile, pixels.
+TILE = 4
 #: Defaults measured against the ray-traced reference (README, "Defaults"):
 #: the constant depth bias as a fraction of the radius (the slope-scaled term
 #: of kernels/ssao.cl does the rest), the gain on the occluded fraction and the
@@ -82,8 +86,8 @@ class SSAOParams:
     power: float = POWER
 
     @classmethod
-    def check(cls, *, radius=1.0, samples=16, bias=None, intensity=INTENSITY, tile=4, seed=DEFAULT_SEED,
-              power=POWER) -> SSAOParams:
+    def check(cls, *, radius=1.0, samples=16, bias=None, intensity=INTENSITY, power=POWER, tile=TILE,
+              seed=DEFAULT_SEED) -> SSAOParams:
         """Checked parameters; the defaults are :func:`ssao`'s (tuned: README, "Defaults")."""
         radius = _checks.bounded("radius", radius, _checks.RADIUS_RANGE, unit="world units", hint=_checks.RESCALE_HINT)
         if bias is None:
@@ -129,6 +133,11 @@ def enqueue_ssao(frame: DeviceFrame, params: SSAOParams, out, *, trace=None, wai
     )
 
 
+def enqueue_ssao_method(frame: DeviceFrame, params: Filtered, out) -> list:
+    """The passes of :func:`ssao` on a resident frame: raw SSAO, then the filter unless ``blur=False``."""
+    return enqueue_filtered(enqueue_ssao, frame, params, out, tag="ssao")
+
+
 def ssao(
     depth: np.ndarray,
     camera: Camera,
@@ -140,9 +149,9 @@ def ssao(
     intensity: float = INTENSITY,
     power: float = POWER,
     blur: bool = True,
-    blur_radius: int = 2,
-    depth_tolerance: float = 0.1,
-    tile: int = 4,
+    blur_radius: int = BLUR_RADIUS,
+    depth_tolerance: float = BLUR_DEPTH_TOLERANCE,
+    tile: int = TILE,
     seed: int = DEFAULT_SEED,
     device=None,
 ) -> np.ndarray:
@@ -217,8 +226,7 @@ def ssao(
     D. Fillion, R. McNaughton, "StarCraft II: Effects and Techniques",
     SIGGRAPH 2008 course notes.
     """
-    params = SSAOParams.check(radius=radius, samples=samples, bias=bias, intensity=intensity, tile=tile, seed=seed,
-                              power=power)
-    blur_params = BilateralParams.check(radius=blur_radius, depth_tolerance=depth_tolerance)  # checked always
-    return run_filtered(enqueue_ssao, depth, camera, normals, params, blur_params if blur else None,
-                        device=device, tag="ssao")
+    sampling = SSAOParams.check(radius=radius, samples=samples, bias=bias, intensity=intensity, power=power,
+                                tile=tile, seed=seed)
+    params = Filtered.check(sampling, blur=blur, blur_radius=blur_radius, depth_tolerance=depth_tolerance)
+    return run(enqueue_ssao_method, params, depth, camera, normals, device=device, tag="ssao")

@@ -12,9 +12,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import _checks
-from .bilateral import BilateralParams, run_filtered
+from .bilateral import DEPTH_TOLERANCE as BLUR_DEPTH_TOLERANCE, RADIUS as BLUR_RADIUS
+from .bilateral import Filtered, enqueue_filtered
 from .camera import Camera
 from .frame import DeviceFrame
+from .pipeline import run
 from .gtao import FALLOFF, _check_common, enqueue_horizon, falloff_terms, horizon_trace_stride
 
 #: Defaults measured against the 1024-ray references of the quality suite's
@@ -71,6 +73,11 @@ def enqueue_vbao(frame: DeviceFrame, params: VBAOParams, out, *, trace=None, wai
     return enqueue_horizon("vbao", frame, params, out, trace=trace, wait_for=wait_for)
 
 
+def enqueue_vbao_method(frame: DeviceFrame, params: Filtered, out) -> list:
+    """The passes of :func:`vbao` on a resident frame: raw VBAO, then the filter unless ``blur=False``."""
+    return enqueue_filtered(enqueue_vbao, frame, params, out, tag="vbao")
+
+
 def vbao(
     depth: np.ndarray,
     camera: Camera,
@@ -83,8 +90,8 @@ def vbao(
     falloff: float = VBAO_FALLOFF,
     power: float = VBAO_POWER,
     blur: bool = True,
-    blur_radius: int = 2,
-    depth_tolerance: float = 0.1,
+    blur_radius: int = BLUR_RADIUS,
+    depth_tolerance: float = BLUR_DEPTH_TOLERANCE,
     tile: int = 4,
     device=None,
 ) -> np.ndarray:
@@ -154,7 +161,7 @@ def vbao(
     J. Jimenez, X.-C. Wu, A. Pesce, A. Jarabo, "Practical Real-Time Strategies
     for Accurate Indirect Occlusion", SIGGRAPH 2016 course notes.
     """
-    params = VBAOParams.check(radius=radius, samples=samples, thickness=thickness, steps=steps, falloff=falloff,
-                              power=power, tile=tile)
-    blur_params = BilateralParams.check(radius=blur_radius, depth_tolerance=depth_tolerance) if blur else None
-    return run_filtered(enqueue_vbao, depth, camera, normals, params, blur_params, device=device, tag="vbao")
+    sampling = VBAOParams.check(radius=radius, samples=samples, thickness=thickness, steps=steps, falloff=falloff,
+                                power=power, tile=tile)
+    params = Filtered.check(sampling, blur=blur, blur_radius=blur_radius, depth_tolerance=depth_tolerance)
+    return run(enqueue_vbao_method, params, depth, camera, normals, device=device, tag="vbao")

@@ -30,7 +30,6 @@ The order assumed (every report carries :func:`issue_order`'s text):
 
 from __future__ import annotations
 
-import numbers
 from dataclasses import dataclass
 
 import numpy as np

@@ -15,6 +15,7 @@ import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..errors import InputError
 from .cache import Cache
 from .layout import BlockLinearLayout, Layout, LinearLayout, MicroTileLayout
 
@@ -371,4 +372,4 @@ def preset(name: str | Preset) -> Preset:
     try:
         return PRESETS[name]
     except (KeyError, TypeError):
-        raise ValueError(f"preset must be one of {sorted(PRESETS)} or a Preset, got {name!r}") from None
+        raise InputError(f"preset must be one of {sorted(PRESETS)} or a Preset, got {name!r}") from None

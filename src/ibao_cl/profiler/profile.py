@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import methods as registry
-from .._checks import integer
+from .._checks import depth_image, integer
 from ..memory import check_memory
 from ..errors import InputError, InputTypeError
 from ..frame import DeviceFrame, upload_frame
@@ -73,7 +73,7 @@ def profile(method: str, depth, camera, *, preset="hd3870", local_size=(8, 8), n
     """
     kernel = registry.kernel(method).name
     local_size = check_local_size(local_size, device)
-    height, width = np.shape(depth)[:2]
+    height, width = depth_image(depth).shape
     check_memory(f"profiling {method} at {width}x{height}",
                  profile_bytes(method, width, height, local_size=local_size, **method_params))
     run = trace_kernel(kernel, depth, camera, normals=normals, local_size=local_size, device=device, **method_params)

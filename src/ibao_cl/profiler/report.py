@@ -14,6 +14,7 @@ import numbers
 import numpy as np
 
 from .._checks import as_image
+from ..errors import InputError
 from . import compiled
 from .issue import Replay, check_trace, integer_fields, issue_order, make_geometry, replay_checked
 from .layout import DEFAULT_TEXEL_BYTES
@@ -96,7 +97,7 @@ def build_report(trace, depth, *, local_size, preset, global_size=None, depth_bi
     p = lookup_preset(preset)
     depth = as_image(depth, "depth", ndim=2)
     if isinstance(depth_bins, bool) or not isinstance(depth_bins, numbers.Integral) or depth_bins < 1:
-        raise ValueError(f"depth_bins must be a positive integer, got {depth_bins!r}")
+        raise InputError(f"depth_bins must be a positive integer, got {depth_bins!r}")
     height, width = depth.shape
     geo = make_geometry(width, height, local_size, global_size)
     arr = check_trace(trace, geo)
