@@ -223,6 +223,13 @@ def power_parts(power: float) -> tuple[int, int]:
     return divmod(int(round(power * POWER_STEPS)), POWER_STEPS)
 
 
+def boolean(name: str, value) -> bool:
+    """``value`` as a bool: True or False (a NumPy bool too), nothing else."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise InputTypeError(f"{name} must be True or False, got {type(value).__name__} {value!r}")
+    return bool(value)
+
+
 def integer(name: str, value, lo: int, hi: int) -> int:
     """``value`` as an int in ``[lo, hi]``."""
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):

@@ -10,7 +10,6 @@ import numpy as np
 
 from . import _checks
 from .camera import Camera
-from .errors import InputTypeError
 from .frame import DeviceFrame, upload_frame
 from .tracing import trace_switches
 
@@ -100,8 +99,7 @@ class Filtered:
     @classmethod
     def check(cls, sampling, *, blur=True, blur_radius=RADIUS, depth_tolerance=DEPTH_TOLERANCE) -> Filtered:
         """``sampling`` (checked pass parameters) and the filter's keywords, checked whether or not ``blur``."""
-        if not isinstance(blur, (bool, np.bool_)):
-            raise InputTypeError(f"blur must be True or False, got {type(blur).__name__} {blur!r}")
+        blur = _checks.boolean("blur", blur)
         params = method_filter(blur_radius=blur_radius, depth_tolerance=depth_tolerance)
         return cls(sampling, params if blur else None)
 

@@ -46,6 +46,7 @@ from typing import Callable, Iterable, Iterator
 
 import numpy as np
 
+from . import _checks
 from .camera import Camera
 from .errors import DeviceError, InputError, InputTypeError
 from .frame import upload_frame
@@ -92,8 +93,7 @@ class _Plan:
     """A registered method and the keywords its pipeline (and public function) take."""
 
     method: object  #: ibao_cl.methods.Method
-    keywords: dict
-    params: object  #: the method's checked parameters of ``keywords``
+    params: object  #: its checked parameters
 
     @property
     def name(self) -> str:
@@ -101,7 +101,7 @@ class _Plan:
 
 
 def _plan(method: str, params: dict) -> _Plan:
-    """The method to run and its keywords, checked by name against its public function.
+    """The method to run and its checked parameters (the method's own checks).
 
     ``blur`` is accepted as the public functions take it: ``blur=False`` on a
     filtered method (``ssao``) runs its raw pass (``ssao-raw``).  Values are
@@ -118,11 +118,9 @@ def _plan(method: str, params: dict) -> _Plan:
     if "normals" in keywords:
         raise InputTypeError("map_frames reconstructs normals from each frame's depth; normals= is not taken")
     if "blur" in keywords:
-        blur = keywords.pop("blur")
-        if not isinstance(blur, (bool, np.bool_)):
-            raise InputTypeError(f"blur must be True or False, got {type(blur).__name__} {blur!r}")
+        blur = _checks.boolean("blur", keywords.pop("blur"))
         fixed = m.fixed.get("blur")
-        if fixed is not None and bool(blur) != fixed:
+        if fixed is not None and blur != fixed:
             raise InputError(f"method {m.name!r} fixes blur={fixed}; use "
                              f"{m.name.removesuffix('-raw')!r} for the filtered method")
         if fixed is None and not blur:
@@ -130,10 +128,7 @@ def _plan(method: str, params: dict) -> _Plan:
             if raw not in registry.METHODS:
                 raise InputError(f"method {m.name!r} has no unfiltered variant (blur=False)")
             m = registry.method(raw)
-    unknown = sorted(set(keywords) - set(m.keywords))
-    if unknown:
-        raise InputTypeError(f"method {m.name!r}: unexpected parameters {unknown}; it takes {', '.join(m.keywords)}")
-    return _Plan(m, keywords, m.params(keywords))
+    return _Plan(m, m.params(keywords))
 
 
 def resolve_devices(devices=None) -> list[Runtime]:

@@ -264,14 +264,15 @@ def tile_apron(frame: DeviceFrame, params: IBAOParams, tile: bool | None = None)
         return 0
     (group_w, group_h) = frame.ndrange("ibao")[1]
     texels = (group_w + 2 * apron) * (group_h + 2 * apron)
-    tile_bytes = texels * tile_texel_bytes(params)
+    texel_bytes = tile_texel_bytes(params)
+    tile_bytes = texels * texel_bytes
     local_bytes = frame.runtime.info.local_mem_bytes
     if tile is True:
         if tile_bytes > local_bytes:
             raise ResourceError(
                 f"IBAO's local-memory tile for max_radius_px={params.max_radius_px:g} and {group_w}x{group_h} "
                 f"work-groups is {group_w + 2 * apron}x{group_h + 2 * apron} texels of "
-                f"{tile_texel_bytes(params)} bytes ({tile_bytes} bytes); the device has {local_bytes} bytes of "
+                f"{texel_bytes} bytes ({tile_bytes} bytes); the device has {local_bytes} bytes of "
                 f"local memory: lower max_radius_px or the work-group size, or use the plain kernel")
         return apron
     fits = tile_bytes <= TILE_MAX_LOCAL_SHARE * local_bytes
@@ -377,9 +378,8 @@ def enqueue_deinterleave_pass(frame: DeviceFrame, params: IBAOParams, axis: str,
 def enqueue_ibao_method(frame: DeviceFrame, params: IBAOParams, out) -> list:
     """The passes of :func:`ibao` on a resident frame, their events in order: the surfels, the sampling
     pass and, with the interleaved pattern, the two de-interleaving passes."""
-    surfels = frame.runtime.buffer("ibao:surfels", frame.shape.padded_pixels * 8)
-    events = [enqueue_surfels(frame, params, surfels)]
-    enqueue_ibao(frame, params, out, surfels=surfels, wait_for=events[:1], events=events)
+    events: list = []
+    enqueue_ibao(frame, params, out, events=events)
     return events
 
 

@@ -91,7 +91,11 @@ class Method:
         fixed = set(keywords) & set(self.fixed)
         if fixed:
             raise InputTypeError(f"method {self.name!r} fixes {', '.join(f'{k}={self.fixed[k]!r}' for k in fixed)}")
-        return self.check({**pick(keywords, self.keywords, ignored=()), **self.fixed})
+        unknown = sorted(set(keywords) - set(self.keywords))
+        if unknown:
+            raise InputTypeError(f"method {self.name!r}: unexpected parameters {unknown}; it takes "
+                                 f"{', '.join(self.keywords)}")
+        return self.check({**keywords, **self.fixed})
 
     def pipeline(self, frame: DeviceFrame, keywords: dict, out) -> Callable[[], list]:
         """A function that enqueues the method's passes on resident ``frame`` into ``out`` (their events)."""
