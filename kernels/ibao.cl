@@ -42,6 +42,22 @@
  * README, choose "solid", which also needs no normal of q.
  * IBAO_PRODUCT: 0 sums the occlusions, 1 combines them as 1 - prod(1 - occ_q).
  *
+ * The surfel mip chain (IBAO_MIP_LEVELS = L > 0): ibao_surfel_mip builds levels
+ * 1..L of the surfels, each texel of level m + 1 the area-weighted mean depth and
+ * the mean area per pixel of its 2x2 children of level m (empty children weigh 0):
+ *   d' = sum(a_c d_c) / sum(a_c),   a' = sum(a_c) / 4.
+ * The region radius is then r = min(R fy / d_p, max_radius_px 2^L), and a sample
+ * at distance rho = r |offset| from p reads level
+ *   m = 0 where rho <= max_radius_px, else the m with
+ *   max_radius_px 2^(m-1) < rho <= max_radius_px 2^m,
+ * so that, in the texels of its own level, every sample lies within
+ * max_radius_px of p: each level's footprint keeps the paper's bound while the
+ * region covers the whole radius R (up to 2^L times the cap).  A coarse sample
+ * stands at its texel's centre, (x + 1/2) 2^m, at the texel's mean depth; its
+ * area a' is per pixel like a level-0 texel's, so its share is r^2 / NS as ever.
+ * All levels live in one buffer, level m at mip_layout[2 m] with row pitch
+ * mip_layout[2 m + 1] texels (level 0: the surfels, the frame's pitch).
+ *
  * IBAO_LOCAL_TILE (GPUs): the region of every pixel of a work-group lies
  * within an apron of ceil(max_radius_px) + 1 texels around the group -- the
  * bound the paper's argument is about -- so with IBAO_LOCAL_TILE = that apron
@@ -67,16 +83,23 @@
  * so that the NumPy twin reproduces it bit for bit.
  *
  * Build-time constants: NS samples, IBAO_EMITTER, IBAO_PRODUCT, IBAO_FORM,
- * IBAO_INTERLEAVED, IBAO_LOCAL_TILE (0: off) with GROUP_W, GROUP_H, the
- * switches of common.h.
+ * IBAO_INTERLEAVED, IBAO_MIP_LEVELS (0: off, the paper's hard cap),
+ * IBAO_LOCAL_TILE (0: off) with GROUP_W, GROUP_H, the switches of common.h.
  * With IBAO_TRACE (common.h, "global loads and fetch tracing"), slot 0 is the
  * pixel's own surfel (depth, in ibao_surfels), 1 its normal, and then
  *   ibao:                2 + SAMPLE_READS k: sample k's surfel, + 1 its normal
  *                        (IBAO_EMITTER != 2), TRACE_STRIDE = 2 + SAMPLE_READS NS;
  *   ibao with the tile:  2 + SAMPLE_READS n: the work-item's n-th tile texel
  *                        (its normal next), TRACE_STRIDE = 2 + SAMPLE_READS
- *                        ceil(TILE_W TILE_H / (GROUP_W GROUP_H));
+ *                        TILE_LOADS; with the mip chain then 2 + SAMPLE_READS
+ *                        TILE_LOADS + k: sample k's texel where its level is
+ *                        not 0 (the tile holds level 0 only), TRACE_STRIDE
+ *                        + NS;
  *   ibao_surfels:        TRACE_STRIDE = 2;
+ *   ibao_surfel_mip:     0..3: the children (x, y) = (0, 0), (1, 0), (0, 1), (1, 1),
+ *                        TRACE_STRIDE = 4.
+ * A sample's texel at mip level m >= 1 is traced as buffer BUF_MIP(m)
+ * (common.h), at its own level's column and row; level 0 as BUF_DEPTH.
  *   ibao_deinterleave_*: 1 + 2 t: tap t's depth, 2 + 2 t its AO,
  *                        TRACE_STRIDE = 1 + 2 FILTER_TAPS.
  */
@@ -97,6 +120,15 @@
 #ifndef IBAO_INTERLEAVED
 #define IBAO_INTERLEAVED 1
 #endif
+#ifndef IBAO_MIP_LEVELS
+#define IBAO_MIP_LEVELS 0
+#endif
+#if IBAO_MIP_LEVELS && IBAO_EMITTER != 2
+#error "the surfel mip chain holds no normals: it needs the solid emitter (IBAO_EMITTER=2)"
+#endif
+#if IBAO_MIP_LEVELS > MAX_MIP_LEVELS
+#error "IBAO_MIP_LEVELS exceeds the levels a trace can name (MAX_MIP_LEVELS, common.h)"
+#endif
 /* Global reads per sample (or tile texel): the surfel, and its normal unless the emitter is "solid". */
 #define SAMPLE_READS (IBAO_EMITTER != 2 ? 2 : 1)
 #if IBAO_LOCAL_TILE
@@ -106,6 +138,8 @@
 #define TILE_W (GROUP_W + 2 * IBAO_LOCAL_TILE)
 #define TILE_H (GROUP_H + 2 * IBAO_LOCAL_TILE)
 #define TILE_ATTRIBUTES __attribute__((reqd_work_group_size(GROUP_W, GROUP_H, 1)))
+/* Tile texels each work-item copies, at most. */
+#define TILE_LOADS ((TILE_W * TILE_H + GROUP_W * GROUP_H - 1) / (GROUP_W * GROUP_H))
 #else
 #define TILE_ATTRIBUTES
 #endif
@@ -144,10 +178,42 @@ __kernel void ibao_surfels(__global const float *depth,   /* linear view depth, 
     STORE_PAIRS(surfels, l, v_select(surf, d, (vfloat)0.0f), v_select(surf, area, (vfloat)0.0f));
 }
 
+/* One level of the surfel mip chain: level m + 1 (width x height texels at dst_base, `pitch` per
+ * row) from level m = src_level (src_width x src_height at src_base, src_pitch per row) of `chain`;
+ * children outside level m weigh 0 (see "The surfel mip chain" above). */
+__kernel void ibao_surfel_mip(__global surfel *chain, const int src_base, const int src_width,
+                              const int src_height, const int src_pitch, const int src_level,
+                              const int dst_base, const int width, const int height, const int pitch
+                              TRACE_ARG) {
+    const Lanes l = lanes_of_work_item(width, height, pitch);
+    const int live = PIXEL_IN_IMAGE(width, height);
+    TRACE_BEGIN();
+    __global const surfel *src = chain + src_base;
+    vfloat area_sum = 0.0f, depth_sum = 0.0f;
+    for (int c = 0; c < 4; ++c) {
+        const vint cx = 2 * l.j + (c & 1);
+        const int cy = 2 * l.i + (c >> 1);
+        const vint inside = (cx < src_width) & ALL_LANES(live && cy < src_height);
+        const vint at = v_select(inside, cy * src_pitch + cx, (vint)0);
+        vfloat d_c, a_c;
+        LOAD_PAIR_IF(inside, BUF_MIP(src_level), src, at, cx, cy, d_c, a_c);
+        TRACE_FETCH_AT(c, inside, BUF_MIP(src_level), cx, cy);
+        const vfloat a_used = v_select(inside, a_c, (vfloat)0.0f);
+        area_sum = area_sum + a_used;
+        depth_sum = depth_sum + a_used * v_select(inside, d_c, (vfloat)0.0f);
+    }
+    const vint surf = area_sum > 0.0f;
+    const vfloat d = depth_sum / v_select(surf, area_sum, (vfloat)1.0f);
+    /* Traced builds launch over the frame's grid (the trace's geometry): work-items beyond the level store nothing. */
+    if (live)
+        STORE_PAIRS(chain + dst_base, l, v_select(surf, d, (vfloat)0.0f), area_sum * 0.25f);
+}
+
 __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, area per pixel), `pitch` per row */
                    __global const uint *normals,   /* octahedral view-space normals */
                    __global float *ao,             /* out: ambient accessibility */
                    __constant const float *pattern, /* offsets in the unit disk (see IBAO_INTERLEAVED) */
+                   __constant const int *mip_layout, /* per level: base texel, row pitch (IBAO_MIP_LEVELS) */
                    const int width, const int height, const int pitch,
                    const float fx, const float fy, const float cx, const float cy,
                    const float radius,        /* R, world units */
@@ -200,7 +266,12 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
 
     /* Step 1: the bounded 2-D region; each sample's share of it is
      * pi r^2 / NS pixels, and A_q / pi = (r^2 / NS) a_q. */
+#if IBAO_MIP_LEVELS
+    /* The mip chain keeps every level's footprint within max_radius_px texels. */
+    const vfloat r_px = v_min(radius * pixels_per_unit(cam, d), (vfloat)(max_radius_px * (float)(1 << IBAO_MIP_LEVELS)));
+#else
     const vfloat r_px = v_min(radius * pixels_per_unit(cam, d), (vfloat)max_radius_px);
+#endif
     const vfloat share = r_px * r_px / (float)NS;
     /* Receiver and fade terms with their constants folded in:
      *   sat(g (n_p . v^ - bias)) = sat((g n_p) . v / |v| - g bias),
@@ -239,24 +310,61 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
         const vfloat qxf = v_floor(u + r_px * off_x); /* texel column and row of q */
         const vfloat qyf = v_floor(v + r_px * off_y);
         const vint qx = v_int(qxf), qy = v_int(qyf);
+#if IBAO_MIP_LEVELS
+        /* q's level m: rho^2 = r^2 |offset|^2 against (max_radius_px 2^(m-1))^2; its texel (lx, ly)
+         * there, where the row pitch and base of level m apply. */
+        const vfloat reach2 = r_px * r_px * (off_x * off_x + off_y * off_y);
+        vint level = 0, level_base = 0, level_pitch = pitch;
+        for (int m = 1; m <= IBAO_MIP_LEVELS; ++m) {
+            const float bound = max_radius_px * (float)(1 << (m - 1));
+            const vint coarser = reach2 > bound * bound;
+            level = v_select(coarser, (vint)m, level);
+            level_base = v_select(coarser, (vint)mip_layout[2 * m], level_base);
+            level_pitch = v_select(coarser, (vint)mip_layout[2 * m + 1], level_pitch);
+        }
+        const vint lx = qx >> level, ly = qy >> level;
+        const vint own_x = l.j >> level, own_y = (vint)l.i >> level;
+        const vfloat texel = v_float((vint)1 << level); /* the level's texel, in pixels */
+#else
+        const vint lx = qx, ly = qy, own_x = l.j, own_y = l.i;
+#endif
         const vint inside = surf & (qx >= 0) & (qx < width) & (qy >= 0) & (qy < height) &
-                            ((qx != l.j) | (qy != l.i));
-#if IBAO_LOCAL_TILE
+                            ((lx != own_x) | (ly != own_y));
+#if IBAO_LOCAL_TILE && IBAO_MIP_LEVELS
+        /* Level 0 lies within max_radius_px + 1 < apron of p, in the tile; coarser levels are global. */
+        vfloat d_q, a_q;
+        if (level == 0) {
+            const surfel s_q = tile[inside ? (qy - tile_y0) * TILE_W + (qx - tile_x0) : 0];
+            d_q = s_q.x;
+            a_q = s_q.y;
+        } else {
+            LOAD_PAIR_IF(inside, BUF_MIP(level), surfels, level_base + ly * level_pitch + lx, lx, ly, d_q, a_q);
+            TRACE_FETCH_AT(2 + SAMPLE_READS * TILE_LOADS + k, inside, BUF_MIP(level), lx, ly);
+        }
+#elif IBAO_LOCAL_TILE
         /* |q - p| <= max_radius_px + 1 < apron: inside lanes read inside the tile. */
         const int q_tile = inside ? (qy - tile_y0) * TILE_W + (qx - tile_x0) : 0;
         const surfel s_q = tile[q_tile];
         const vfloat d_q = s_q.x, a_q = s_q.y;
 #else
+#if IBAO_MIP_LEVELS
+        const vint q_index = v_select(inside, level_base + ly * level_pitch + lx, l.index);
+#else
         const vint q_index = v_select(inside, qy * pitch + qx, l.index);
+#endif
         vfloat d_q, a_q;
-        LOAD_PAIR_IF(inside, BUF_DEPTH, surfels, q_index, qx, qy, d_q, a_q);
-        TRACE_FETCH_AT(2 + SAMPLE_READS * k, inside, BUF_DEPTH, qx, qy);
+        LOAD_PAIR_IF(inside, BUF_MIP(level), surfels, q_index, lx, ly, d_q, a_q);
+        TRACE_FETCH_AT(2 + SAMPLE_READS * k, inside, BUF_MIP(level), lx, ly);
 #endif
         const vint use = inside & (d_q > 0.0f);
 
-        /* Step 2: the surfel of sample q (lanes that do not use q compute
+        /* Step 2: the surfel of sample q at its texel's centre (lanes that do not use q compute
          * values that the final select discards, NaN included). */
+#if IBAO_MIP_LEVELS
+        const vec3 q = unproject(cam, (v_float(lx) + 0.5f) * texel, (v_float(ly) + 0.5f) * texel, d_q);
+#else
         const vec3 q = unproject(cam, qxf + 0.5f, qyf + 0.5f, d_q);
+#endif
 
         /* Step 3: the form factor of the surfel as seen from p, with one
          * division for it and for 1/|v| (A/pi = share * a_q):

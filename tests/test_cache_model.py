@@ -287,9 +287,9 @@ def test_trace_checks_say_the_same_on_both_engines(engine):
 
 
 def _encode(trace, items, stride):
-    """The raw trace buffer that decodes to ``trace`` (kernels/common.h: x | y << 15 | buffer << 30)."""
+    """The raw trace buffer that decodes to ``trace`` (kernels/common.h: x | y << 15 | buffer << 29)."""
     slots = np.full(items * stride, UNUSED, dtype=np.uint32)
-    words = trace["x"].astype(np.uint32) | trace["y"].astype(np.uint32) << 15 | trace["buffer"].astype(np.uint32) << 30
+    words = trace["x"].astype(np.uint32) | trace["y"].astype(np.uint32) << 15 | trace["buffer"].astype(np.uint32) << 29
     slots[trace["item"].astype(np.int64) * stride + trace["fetch"]] = words
     return slots
 

@@ -9,7 +9,8 @@ the paper and against ``kernels/*.cl``.
 
 Each twin can also ``record`` the fetches its kernel performs, in program
 order: a list that receives ``(buffer, mask, x, y)`` per fetch site (buffer 0
-depth, 1 normals, 2 AO; ``mask`` says which pixels fetch there), from which
+depth, 1 normals, 2 AO, 2 + m level m >= 1 of IBAO's surfel mip chain -- per
+pixel where one site reads several levels; ``mask`` says which pixels fetch there), from which
 the tests rebuild the exact trace the IBAO_TRACE build must write.
 """
 
@@ -352,9 +353,37 @@ def ibao_surfels(depth, camera: Camera, packed, record=None):
         return np.where(surf, d, F(0)), np.where(surf, area, F(0))
 
 
+def ibao_surfel_mip(surfel_depth, surfel_area, levels, record=None):
+    """Twin of the ``ibao_surfel_mip`` passes: levels 0..``levels`` as (depth, area) pairs of arrays.
+
+    Texel (j, i) of level m + 1: its children (2j + c % 2, 2i + c // 2), c = 0..3 in that order, weigh
+    their areas (0 outside level m); depth = sum(a d) / sum(a) (0 where the sum is 0), area = sum(a) / 4.
+    ``record`` receives each pass's fetches (buffer 3 + m - 1 for level m >= 1; level 0 as depth).
+    """
+    chain = [(np.asarray(surfel_depth, F), np.asarray(surfel_area, F))]
+    for m in range(levels):
+        d0, a0 = chain[-1]
+        h, w = -(-d0.shape[0] // 2), -(-d0.shape[1] // 2)
+        i, j = np.meshgrid(np.arange(h), np.arange(w), indexing="ij")
+        area_sum, depth_sum = np.zeros((h, w), F), np.zeros((h, w), F)
+        for c in range(4):
+            cx, cy = 2 * j + c % 2, 2 * i + c // 2
+            inside = (cx < d0.shape[1]) & (cy < d0.shape[0])
+            _note(record, DEPTH if m == 0 else 2 + m, inside, cx, cy)
+            sx, sy = np.where(inside, cx, 0), np.where(inside, cy, 0)
+            a_used = np.where(inside, a0[sy, sx], F(0))
+            area_sum = area_sum + a_used
+            depth_sum = depth_sum + a_used * np.where(inside, d0[sy, sx], F(0))
+        surf = area_sum > 0
+        with np.errstate(all="ignore"):
+            d = depth_sum / np.where(surf, area_sum, F(1))
+        chain.append((np.where(surf, d, F(0)), area_sum * F(0.25)))
+    return chain
+
+
 def ibao(depth, camera: Camera, packed, pattern, *, radius, max_radius_px, bias, strength,
          emitter="solid", combine="sum", form_factor=None, interleaved=None, power=None, record=None,
-         filtered=True):
+         filtered=True, mip_levels=0):
     """Twin of the IBAO pass (section V): surfels, the kernel, the filter; (H, W) float32.
 
     ``pattern`` is the fixed pattern (``disk_pattern(N)``); with
@@ -363,7 +392,9 @@ def ibao(depth, camera: Camera, packed, pattern, *, radius, max_radius_px, bias,
     follows.  ``record`` receives the ``ibao`` kernel's fetches (not the
     filter's).  ``form_factor``, ``interleaved`` and ``power`` default to the
     library's defaults; ``filtered=False`` stops before the filter (the ``ibao``
-    kernel's own output).
+    kernel's own output).  ``mip_levels``: samples beyond ``max_radius_px`` read the
+    surfel mip chain (:func:`ibao_surfel_mip`) at the level that keeps them within
+    ``max_radius_px`` texels, and the region reaches ``max_radius_px 2^mip_levels``.
     """
     from ibao_cl.ibao import BUNNELL_RECEIVER_GAIN, POWER_STEPS, TILE_SLOTS, IBAOParams, interleaved_patterns
 
@@ -384,7 +415,9 @@ def ibao(depth, camera: Camera, packed, pattern, *, radius, max_radius_px, bias,
         d = np.where(surf, surfel_depth, F(1))
         n_p = oct_decode(packed)
         p = cam.unproject(u, v, d)
-        r_px = vmin(radius * cam.pixels_per_unit(d), F(max_radius_px))
+        chain = ibao_surfel_mip(surfel_depth, surfel_area, mip_levels)
+        cap = F(max_radius_px) * F(2.0 ** mip_levels)
+        r_px = vmin(radius * cam.pixels_per_unit(d), cap)
         share = r_px * r_px / F(len(pattern))
         if form_factor == "bunnell":
             gain = F(BUNNELL_RECEIVER_GAIN)
@@ -404,14 +437,28 @@ def ibao(depth, camera: Camera, packed, pattern, *, radius, max_radius_px, bias,
         for ox, oy in offsets:
             qxf, qyf = np.floor(u + r_px * ox), np.floor(v + r_px * oy)
             qx, qy = qxf.astype(np.int32), qyf.astype(np.int32)
-            inside = surf & (qx >= 0) & (qx < w) & (qy >= 0) & (qy < h) & ((qx != j) | (qy != i))
-            cy, cx = np.where(inside, qy, i), np.where(inside, qx, j)
-            d_q, a_q = surfel_depth[cy, cx], surfel_area[cy, cx]
+            level = np.zeros((h, w), np.int32)
+            if mip_levels:
+                reach2 = r_px * r_px * (ox * ox + oy * oy)
+                for m in range(1, mip_levels + 1):
+                    bound = F(max_radius_px) * F(2 ** (m - 1))
+                    level = np.where(reach2 > bound * bound, m, level)
+            lx, ly = qx >> level, qy >> level
+            inside = (surf & (qx >= 0) & (qx < w) & (qy >= 0) & (qy < h)
+                      & ((lx != (j >> level)) | (ly != (i >> level))))
+            d_q, a_q = np.zeros((h, w), F), np.zeros((h, w), F)
+            for m, (level_depth, level_area) in enumerate(chain):
+                at = inside & (level == m)
+                d_q[at], a_q[at] = level_depth[ly[at], lx[at]], level_area[ly[at], lx[at]]
+            _note(record, np.where(level == 0, DEPTH, 2 + level), inside, lx, ly)
+            d_q = np.where(inside, d_q, surfel_depth)
+            a_q = np.where(inside, a_q, surfel_area)
             use = inside & (d_q > 0)
-            _note(record, DEPTH, inside, qx, qy)
             if emitter != "solid":
                 _note(record, NORMALS, use, qx, qy)
-            q = cam.unproject(qxf + F(0.5), qyf + F(0.5), d_q)
+            cy, cx = np.where(inside, qy, i), np.where(inside, qx, j)
+            texel = (np.int32(1) << level).astype(F)
+            q = cam.unproject((lx.astype(F) + F(0.5)) * texel, (ly.astype(F) + F(0.5)) * texel, d_q)
             to_q = sub(q, p)
             dist2 = dot(to_q, to_q)
             dist = np.sqrt(dist2)

@@ -270,5 +270,6 @@ def expected_slot_trace(record, global_size):
     xs = np.stack([np.broadcast_to(x, (h, w)) for _, _, x, _ in record])
     ys = np.stack([np.broadcast_to(y, (h, w)) for _, _, _, y in record])
     rows["x"], rows["y"] = xs[slot, i, j], ys[slot, i, j]
-    rows["buffer"] = np.array([b for b, _, _, _ in record], dtype=np.uint8)[slot]
+    buffers = np.stack([np.broadcast_to(np.asarray(b, np.uint8), (h, w)) for b, _, _, _ in record])
+    rows["buffer"] = buffers[slot, i, j]  # a site's buffer: one for all pixels, or per pixel (mip levels)
     return np.sort(rows, order=["item", "fetch"])

@@ -12,6 +12,7 @@ from .camera import Camera
 from .errors import InputError, ResourceError
 from .frame import DeviceFrame
 from .pipeline import run
+from .runtime import LaunchShape
 from .tracing import trace_switches
 
 MAX_SAMPLES = 256
@@ -40,10 +41,13 @@ COMBINE = "product"
 FORM_FACTOR = "disk"
 PATTERN = "interleaved"
 POWER = 1.5
+MIP_LEVELS = 0
+#: Levels the surfel mip chain may have (kernels/common.h, MAX_MIP_LEVELS: what a trace word can name).
+MAX_MIP_LEVELS = 5
 #: The paper's variant as this library had it before the tuned defaults: one fixed pattern, Bunnell's form
 #: factor, the paper's 32-pixel cap, no filter pass.
 PAPER_VARIANT = {"pattern": "fixed", "form_factor": "bunnell", "max_radius_px": 32.0, "bias": 0.05,
-                 "strength": 1.0, "power": 1.0}
+                 "strength": 1.0, "power": 1.0, "mip_levels": 0}
 
 
 @functools.lru_cache(maxsize=None)
@@ -145,11 +149,12 @@ class IBAOParams:
     form_factor: str
     pattern: str
     power: float
+    mip_levels: int
 
     @classmethod
     def check(cls, *, radius=1.0, samples=16, max_radius_px=MAX_RADIUS_PX, bias=BIAS, strength=STRENGTH,
               emitter=EMITTER, combine=COMBINE, form_factor=FORM_FACTOR, pattern=PATTERN,
-              power=POWER) -> IBAOParams:
+              power=POWER, mip_levels=MIP_LEVELS) -> IBAOParams:
         """Checked parameters; the defaults are :func:`ibao`'s (tuned: README, "Defaults")."""
         if form_factor not in FORM_FACTORS:
             raise InputError(f"form_factor must be one of {FORM_FACTORS}, got {form_factor!r}")
@@ -160,6 +165,10 @@ class IBAOParams:
             raise InputError(f"emitter must be one of {EMITTERS}, got {emitter!r}")
         if combine not in COMBINES:
             raise InputError(f"combine must be one of {COMBINES}, got {combine!r}")
+        mip_levels = _checks.integer("mip_levels", mip_levels, 0, MAX_MIP_LEVELS)
+        if mip_levels and emitter != "solid":
+            raise InputError(f"mip_levels={mip_levels} needs emitter='solid' (the surfel mip chain holds no "
+                             f"normals), got emitter={emitter!r}")
         return cls(
             radius=_checks.bounded("radius", radius, _checks.RADIUS_RANGE, unit="world units",
                                    hint=_checks.RESCALE_HINT),
@@ -173,6 +182,7 @@ class IBAOParams:
             form_factor=form_factor,
             pattern=pattern,
             power=float(power),
+            mip_levels=mip_levels,
         )
 
     @property
@@ -207,29 +217,94 @@ class IBAOParams:
             "IBAO_PRODUCT": int(self.combine == "product"),
             "IBAO_FORM": FORM_FACTORS.index(self.form_factor),
             "IBAO_INTERLEAVED": int(self.filtered),
+            "IBAO_MIP_LEVELS": self.mip_levels,
         }
+
+    @property
+    def region_cap_px(self) -> float:
+        """The largest region radius (pixels): ``max_radius_px``, times ``2 ** mip_levels`` with the mip chain."""
+        return self.max_radius_px * 2.0 ** self.mip_levels
+
+
+def mip_shapes(shape: LaunchShape, levels: int) -> list[LaunchShape]:
+    """Launch shapes of the surfel mip chain's levels 0..``levels``: level m is ``ceil(W / 2^m) x
+    ceil(H / 2^m)`` texels, padded like the frame (level 0 is the frame's own shape)."""
+    return [LaunchShape(-(-shape.width // 2 ** m), -(-shape.height // 2 ** m), shape.quantum, shape.group_rows,
+                        shape.lanes) for m in range(levels + 1)]
+
+
+def mip_layout(shape: LaunchShape, levels: int) -> np.ndarray:
+    """The kernel's ``mip_layout``: per level 0..``levels``, its base texel in the chain buffer and its row
+    pitch (int32, ``2 (levels + 1)``); levels follow each other in the buffer."""
+    table, base = [], 0
+    for level in mip_shapes(shape, levels):
+        table += [base, level.pitch]
+        base += level.padded_pixels
+    return np.array(table, dtype=np.int32)
+
+
+def chain_texels(shape: LaunchShape, levels: int) -> int:
+    """Texels of the surfel buffer with its mip levels 1..``levels`` (8 bytes each)."""
+    return sum(level.padded_pixels for level in mip_shapes(shape, levels))
 
 
 #: Trace slots per work-item of ``ibao_surfels`` (its depth and normal) and of each
 #: de-interleaving pass (its depth, then depth and AO per tap): kernels/ibao.cl.
 SURFELS_TRACE_STRIDE = 2
+#: Trace slots per work-item of ``ibao_surfel_mip``: its four children.
+MIP_TRACE_STRIDE = 4
 DEINTERLEAVE_TRACE_STRIDE = 1 + 2 * len(DEINTERLEAVE_TAPS)
 #: The de-interleaving passes in order (kernels ``ibao_deinterleave_rows`` / ``_columns``).
 DEINTERLEAVE_AXES = ("rows", "columns")
 
 
-def enqueue_surfels(frame: DeviceFrame, params: IBAOParams, surfels, *, trace=None, wait_for=None):
-    """Enqueue ``ibao_surfels``: each texel's (depth, world area per pixel) into ``surfels``.
+def surfel_buffer(frame: DeviceFrame, params: IBAOParams, tag: str = "ibao:surfels"):
+    """A device buffer for the surfels of ``frame`` and, with ``params.mip_levels``, their mip chain."""
+    return frame.runtime.buffer(f"{tag}:{params.mip_levels}", chain_texels(frame.shape, params.mip_levels) * 8)
 
-    It is built in the same program as the ``ibao`` kernel of ``params``.
+
+def enqueue_surfels(frame: DeviceFrame, params: IBAOParams, surfels, *, trace=None, wait_for=None,
+                    events: list | None = None):
+    """Enqueue ``ibao_surfels`` -- each texel's (depth, world area per pixel) into ``surfels`` -- then the
+    levels of the mip chain (:func:`enqueue_surfel_mip`); returns the last event.
+
+    ``surfels`` holds the chain (:func:`surfel_buffer`); ``trace`` records ``ibao_surfels`` only.  It is
+    built in the same program as the ``ibao`` kernel of ``params``.  ``events``: as :func:`enqueue_ibao`'s.
     """
     rt = frame.runtime
     defines = frame.defines("ibao", **params.defines())
     trace_args = trace_switches(defines, trace, SURFELS_TRACE_STRIDE)
     kernel = rt.kernel("ibao.cl", "ibao_surfels", defines)
-    return rt.run(
+    last = rt.run(
         kernel, frame.ndrange("ibao"), frame.depth, frame.normals, surfels, *frame.camera_args(), *trace_args,
         wait_for=list(frame.events) + list(wait_for or []),
+    )
+    if events is not None:
+        events.append(last)
+    for level in range(1, params.mip_levels + 1):
+        last = enqueue_surfel_mip(frame, params, surfels, level, wait_for=[last])
+        if events is not None:
+            events.append(last)
+    return last
+
+
+def enqueue_surfel_mip(frame: DeviceFrame, params: IBAOParams, chain, level: int, *, trace=None, wait_for=None):
+    """Enqueue ``ibao_surfel_mip``: level ``level`` of the surfel mip chain in ``chain`` from level ``level - 1``."""
+    if not 1 <= level <= params.mip_levels:
+        raise ValueError(f"level must lie in [1, {params.mip_levels}], got {level!r}")
+    rt = frame.runtime
+    defines = frame.defines("ibao", **params.defines())
+    trace_args = trace_switches(defines, trace, MIP_TRACE_STRIDE)
+    shapes = mip_shapes(frame.shape, level)
+    layout = mip_layout(frame.shape, level)
+    src, dst = shapes[level - 1], shapes[level]
+    # Traced, over the frame's grid: the trace's items are then pixels of one geometry, as the replay models them.
+    ndrange = frame.ndrange("ibao") if trace is not None else dst.ndrange(frame.lanes("ibao"))
+    return rt.run(
+        rt.kernel("ibao.cl", "ibao_surfel_mip", defines), ndrange, chain,
+        np.int32(layout[2 * level - 2]), np.int32(src.width), np.int32(src.height), np.int32(src.pitch),
+        np.int32(level - 1), np.int32(layout[2 * level]), np.int32(dst.width), np.int32(dst.height),
+        np.int32(dst.pitch), *trace_args, wait_for=list(frame.events) + list(wait_for or []),
     )
 
 
@@ -287,14 +362,16 @@ def tile_texel_bytes(params: IBAOParams) -> int:
 
 def ibao_trace_stride(frame: DeviceFrame, params: IBAOParams, tile: bool | None = None) -> int:
     """Trace slots per work-item of the ``ibao`` kernel: its surfel and normal, then per sample (or per tile
-    texel it copies) the surfel and, unless the emitter is "solid", the normal (kernels/ibao.cl)."""
+    texel it copies) the surfel and, unless the emitter is "solid", the normal; with the tile and the mip
+    chain then one per sample, its texel where it is not on level 0 (kernels/ibao.cl)."""
     apron = tile_apron(frame, params, tile)
     reads = 1 if params.emitter == "solid" else 2
     if not apron:
         return 2 + reads * params.samples
     group_w, group_h = frame.ndrange("ibao")[1]
     texels = (group_w + 2 * apron) * (group_h + 2 * apron)
-    return 2 + reads * -(-texels // (group_w * group_h))
+    coarse = params.samples if params.mip_levels else 0  # the tile holds level 0; coarser samples read global
+    return 2 + reads * -(-texels // (group_w * group_h)) + coarse
 
 
 def enqueue_ibao(frame: DeviceFrame, params: IBAOParams, out, *, surfels=None, tile: bool | None = None, trace=None,
@@ -312,10 +389,8 @@ def enqueue_ibao(frame: DeviceFrame, params: IBAOParams, out, *, surfels=None, t
     rt = frame.runtime
     wait = list(wait_for or [])
     if surfels is None:
-        surfels = rt.buffer("ibao:surfels", frame.shape.padded_pixels * 8)
-        wait.append(enqueue_surfels(frame, params, surfels))
-        if events is not None:
-            events.append(wait[-1])
+        surfels = surfel_buffer(frame, params)
+        wait.append(enqueue_surfels(frame, params, surfels, events=events))
     defines = frame.defines("ibao", **params.defines())
     apron = tile_apron(frame, params, tile)
     if apron:
@@ -324,12 +399,14 @@ def enqueue_ibao(frame: DeviceFrame, params: IBAOParams, out, *, surfels=None, t
     trace_args = trace_switches(defines, trace, ibao_trace_stride(frame, params, tile))
     kernel = rt.kernel("ibao.cl", "ibao", defines)
     pattern = rt.constant(f"ibao:pattern:{params.pattern}", params.pattern_table())
+    layout = mip_layout(frame.shape, params.mip_levels)
+    levels = rt.constant("ibao:mip-layout", layout)
     filtered = params.filtered and deinterleave
     raw = rt.buffer("ibao:raw", frame.shape.padded_pixels * 4) if filtered else out
     power_whole, power_eighths = params.power_parts
     sampled = rt.run(
         kernel, frame.ndrange("ibao"),
-        surfels, frame.normals, raw, pattern, *frame.camera_args(),
+        surfels, frame.normals, raw, pattern, levels, *frame.camera_args(),
         np.float32(params.radius), np.float32(params.max_radius_px),
         np.float32(params.bias), np.float32(params.strength), np.float32(params.gain),
         np.int32(power_whole), np.int32(power_eighths), *trace_args,

@@ -19,7 +19,7 @@ One vocabulary everywhere (commands, files, JSON):
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Callable
 
 import numpy as np
@@ -29,9 +29,10 @@ from .errors import InputError, InputTypeError
 from .frame import RECONSTRUCT_TRACE_STRIDE, DeviceFrame, enqueue_normals
 from .gtao import GTAOParams, enqueue_gtao, enqueue_gtao_method, gtao, gtao_trace_stride
 from .hbao import HBAOParams, enqueue_hbao, enqueue_hbao_method, hbao, hbao_trace_stride
-from .ibao import (DEINTERLEAVE_AXES, DEINTERLEAVE_TRACE_STRIDE, SURFELS_TRACE_STRIDE, IBAOParams,
-                   enqueue_deinterleave_pass, enqueue_ibao, enqueue_ibao_method, enqueue_surfels, ibao,
-                   ibao_trace_stride)
+from .ibao import (DEINTERLEAVE_AXES, DEINTERLEAVE_TRACE_STRIDE, MAX_MIP_LEVELS, MIP_TRACE_STRIDE,
+                   SURFELS_TRACE_STRIDE, IBAOParams, enqueue_deinterleave_pass, enqueue_ibao, enqueue_ibao_method,
+                   enqueue_surfel_mip, enqueue_surfels, ibao, ibao_trace_stride, mip_layout, mip_shapes,
+                   surfel_buffer)
 from .pipeline import Enqueue, keywords_of
 from .ssao import SSAOParams, enqueue_ssao, enqueue_ssao_method, ssao, ssao_trace_stride
 from .vbao import VBAOParams, enqueue_vbao, enqueue_vbao_method, vbao, vbao_trace_stride
@@ -50,7 +51,8 @@ class Kernel:
     """
 
     name: str
-    texel_bytes: tuple[int, int, int]  #: bytes per texel of buffers 0 (depth), 1 (normals), 2 (AO) as read
+    #: bytes per texel of buffers 0 (depth), 1 (normals), 2 (AO) as read, then of IBAO's mip levels 1.. if it reads them
+    texel_bytes: tuple[int, ...]
     check: Callable[[dict], Any]
     stride: Callable[[DeviceFrame, Any], int]
     enqueue: Callable[..., Any]
@@ -245,14 +247,40 @@ def _ibao_params(keywords: dict) -> IBAOParams:
     return IBAOParams.check(**pick(keywords, IBAO_KEYWORDS, ignored=()))
 
 
+#: IBAO's sampling pass reads 8-byte surfels at level 0 (buffer 0) and at every mip level.
+SURFEL_TEXEL_BYTES = (8, 4, 4) + (8,) * MAX_MIP_LEVELS
+
+
 def _surfels_ready(frame: DeviceFrame, params, ao):
-    surfels = frame.runtime.buffer("kernel:ibao:surfels", frame.shape.padded_pixels * 8)
+    surfels = surfel_buffer(frame, params, "kernel:ibao:surfels")
     return surfels, [enqueue_surfels(frame, params, surfels)]
+
+
+def _level_zero_ready(frame: DeviceFrame, params, ao):
+    """The chain buffer with level 0 filled: the input of the first mip pass."""
+    surfels = surfel_buffer(frame, params, "kernel:ibao-mip:surfels")
+    return surfels, [enqueue_surfels(frame, replace(params, mip_levels=0), surfels)]
+
+
+def _ibao_mip_params(keywords: dict) -> IBAOParams:
+    params = _ibao_params(keywords)
+    if not params.mip_levels:
+        raise InputError("kernel 'ibao-mip' builds the surfel mip chain: it needs mip_levels >= 1")
+    return params
+
+
+def _first_mip_level(frame: DeviceFrame, params, chain, out, trace, wait_for):
+    """Level 1 of the surfel chain from level 0, copied into the top-left ``ceil(H/2) x ceil(W/2)`` of ``out``."""
+    built = enqueue_surfel_mip(frame, params, chain, 1, trace=trace, wait_for=wait_for)
+    level = mip_shapes(frame.shape, 1)[1]
+    return frame.runtime.copy_rows(chain, out, rows=level.height, row_bytes=level.width * 8,
+                                   src_offset=int(mip_layout(frame.shape, 1)[2]) * 8, src_pitch=level.pitch * 8,
+                                   dst_pitch=frame.shape.pitch * 8, wait_for=[built])
 
 
 def _ibao_kernel(tile: bool) -> Kernel:
     return Kernel(
-        "ibao-tiled" if tile else "ibao", (8, 4, 4), _ibao_params,
+        "ibao-tiled" if tile else "ibao", SURFEL_TEXEL_BYTES, _ibao_params,
         lambda frame, p: ibao_trace_stride(frame, p, tile),
         lambda frame, p, surfels, out, trace, wait_for: enqueue_ibao(
             frame, p, out, surfels=surfels, tile=tile, trace=trace, deinterleave=False, wait_for=wait_for),
@@ -292,6 +320,10 @@ register(
            lambda frame, p, state, out, trace, wait_for: enqueue_surfels(frame, p, out, trace=trace,
                                                                                 wait_for=wait_for),
            output_dtype=np.dtype([("depth", "<f4"), ("area", "<f4")])),
+    # The chain's first level (level 0 -> 1): three quarters of the mip passes' work; levels 2.. repeat it
+    # on a quarter of the texels each.
+    Kernel("ibao-mip", SURFEL_TEXEL_BYTES, _ibao_mip_params, lambda frame, p: MIP_TRACE_STRIDE, _first_mip_level,
+           prepare=_level_zero_ready, output_dtype=np.dtype([("depth", "<f4"), ("area", "<f4")])),
     _ibao_kernel(False),
     _ibao_kernel(True),
     *(_deinterleave_kernel(axis) for axis in DEINTERLEAVE_AXES),

@@ -433,6 +433,15 @@ class Runtime:
         cl.enqueue_copy(self.queue, out, buffer, wait_for=wait_for, is_blocking=True)
         return out
 
+    def copy_rows(self, src, dst, *, rows: int, row_bytes: int, src_offset: int, src_pitch: int, dst_pitch: int,
+                  wait_for=None):
+        """Enqueue a copy of ``rows`` rows of ``row_bytes`` from ``src`` (starting ``src_offset`` bytes in,
+        ``src_pitch`` bytes per row) to the start of ``dst`` (``dst_pitch`` bytes per row); the event."""
+        cl = _cl()
+        return cl.enqueue_copy(self.queue, dst, src, src_origin=(src_offset, 0), dst_origin=(0, 0),
+                               region=(row_bytes, rows), src_pitches=(src_pitch,), dst_pitches=(dst_pitch,),
+                               wait_for=wait_for)
+
     def run(self, kernel, ndrange, *args, wait_for=None):
         """Enqueue ``kernel(*args)`` over ``ndrange = (global_size, local_size)``; returns the event."""
         cl = _cl()

@@ -36,7 +36,7 @@ import numpy as np
 
 from . import compiled
 from .cache import simulate_lines
-from .layout import DEFAULT_TEXEL_BYTES, AddressMap
+from .layout import BUFFER_NAMES, DEFAULT_TEXEL_BYTES, AddressMap
 from .presets import Preset
 from .presets import preset as lookup_preset
 from .reuse import INT_BITS
@@ -208,9 +208,9 @@ def check_trace(trace, geometry: Geometry) -> np.ndarray:
             raise ValueError(f"trace field {name!r} must lie in [0, {hi}), got range [{lo_v}, {hi_v}]")
     if low["fetch"] < 0:
         raise ValueError(f"trace field 'fetch' must be >= 0, got minimum {low['fetch']}")
-    if low["buffer"] < 0 or high["buffer"] > 2:
-        raise ValueError(f"trace field 'buffer' must be 0 (depth), 1 (normals) or 2 (AO), got range "
-                         f"[{low['buffer']}, {high['buffer']}]")
+    if low["buffer"] < 0 or high["buffer"] >= len(BUFFER_NAMES):
+        raise ValueError(f"trace field 'buffer' must be 0 (depth), 1 (normals), 2 (AO) or 3..{len(BUFFER_NAMES) - 1} "
+                         f"(IBAO's mip levels), got range [{low['buffer']}, {high['buffer']}]")
     if summary is not None:
         if not summary[2]:
             raise ValueError("trace rows must be sorted by (item, fetch) with one row per fetch")
@@ -329,6 +329,9 @@ def replay_checked(arr: np.ndarray, geo: Geometry, preset: Preset, labels: np.nd
                    texel_bytes: tuple[int, ...] = DEFAULT_TEXEL_BYTES) -> Replay:
     """:func:`replay` on arguments already validated (a trace from :func:`check_trace`)."""
     amap = AddressMap(geo.width, geo.height, preset.layout, tuple(texel_bytes))
+    if arr.size and int(arr["buffer"].max()) >= len(amap.texel_bytes):
+        raise ValueError(f"the trace reads buffer {int(arr['buffer'].max())} but texel_bytes names "
+                         f"{len(amap.texel_bytes)} buffers")
     l1 = preset.l1
     sizes = {"label": n_labels, "unit": max(-(-amap.end // l1.fill_bytes), l1.sectors_per_line),
              "cu": preset.compute_units, "wave": geo.waves_per_group(preset.wavefront), "slot": preset.resident_groups,

@@ -42,8 +42,16 @@ GOB_WIDTH_BYTES = 64
 GOB_ROWS = 8
 GOB_BYTES = GOB_WIDTH_BYTES * GOB_ROWS
 
-BUFFER_NAMES = ("depth", "normals", "ao")
+#: Buffers a trace names (kernels/common.h, BUF_*): 0 depth (IBAO: its surfels), 1 normals, 2 AO, then
+#: levels 1..5 of IBAO's surfel mip chain, level m a texture of ceil(W / 2^m) x ceil(H / 2^m) texels.
+BUFFER_NAMES = ("depth", "normals", "ao", "mip1", "mip2", "mip3", "mip4", "mip5")
+FIRST_MIP_BUFFER = 3
 DEFAULT_TEXEL_BYTES = (4, 4, 4)
+
+
+def buffer_level(buffer: int) -> int:
+    """The mip level of trace buffer ``buffer``: 0 for depth, normals and AO, m for ``mip<m>``."""
+    return 0 if buffer < FIRST_MIP_BUFFER else buffer - FIRST_MIP_BUFFER + 1
 DEFAULT_BASE_ALIGN = 65536
 
 
@@ -247,10 +255,12 @@ def make_layout(name: str, **params) -> Layout:
 class AddressMap:
     """Non-overlapping address ranges for the buffers of one image size and layout.
 
-    Buffer ``b`` (0 depth, 1 normals, 2 AO) occupies
-    ``[bases[b], bases[b] + sizes[b])``; each base is aligned to
+    Buffer ``b`` (0 depth, 1 normals, 2 AO, 3.. IBAO's mip levels 1..)
+    occupies ``[bases[b], bases[b] + sizes[b])``; each base is aligned to
     ``base_align_bytes`` (64 KiB by default, a GPU page) and the buffers
-    follow each other in buffer order.
+    follow each other in buffer order.  Mip level m (:func:`buffer_level`)
+    is its own texture of ``ceil(width / 2^m) x ceil(height / 2^m)`` texels
+    in the same layout.
 
     Parameters
     ----------
@@ -278,14 +288,21 @@ class AddressMap:
         sizes = tuple(power_of_two(f"texel_bytes[{i}]", t) for i, t in enumerate(self.texel_bytes))
         if not sizes:
             raise ValueError("texel_bytes must name at least one buffer")
+        if len(sizes) > len(BUFFER_NAMES):
+            raise ValueError(f"texel_bytes names {len(sizes)} buffers; a trace names at most {len(BUFFER_NAMES)}")
         object.__setattr__(self, "texel_bytes", sizes)
         object.__setattr__(self, "base_align_bytes", power_of_two("base_align_bytes", self.base_align_bytes))
+
+    def shape(self, buffer: int) -> tuple[int, int]:
+        """``(width, height)`` in texels of buffer ``buffer`` (its mip level's)."""
+        scale = 2 ** buffer_level(buffer)
+        return _ceil_div(self.width, scale), _ceil_div(self.height, scale)
 
     @property
     def sizes(self) -> tuple[int, ...]:
         """Bytes of each buffer's allocation."""
-        return tuple(self.layout.size_bytes(width=self.width, height=self.height, texel_bytes=t)
-                     for t in self.texel_bytes)
+        return tuple(self.layout.size_bytes(width=w, height=h, texel_bytes=t)
+                     for t, (w, h) in zip(self.texel_bytes, map(self.shape, range(len(self.texel_bytes)))))
 
     @property
     def bases(self) -> tuple[int, ...]:
@@ -314,11 +331,12 @@ class AddressMap:
                                  f"[{int(buffer.min())}, {int(buffer.max())}]")
         x, y = np.asarray(x), np.asarray(y)
         out = np.empty(x.shape, dtype=np.int64)
-        sizes = set(self.texel_bytes)
-        for t in sizes:
-            of_size = [b for b, tb in enumerate(self.texel_bytes) if tb == t]
-            sel = slice(None) if len(sizes) == 1 else np.isin(buffer, of_size)
-            out[sel] = self.layout._offsets(x[sel], y[sel], self.width, self.height, t)
+        # Buffers of one texel size and one shape share an offset map.
+        kinds = {(t, self.shape(b)) for b, t in enumerate(self.texel_bytes)}
+        for t, (w, h) in kinds:
+            alike = [b for b, tb in enumerate(self.texel_bytes) if tb == t and self.shape(b) == (w, h)]
+            sel = slice(None) if len(kinds) == 1 else np.isin(buffer, alike)
+            out[sel] = self.layout._offsets(x[sel], y[sel], w, h, t)
         out += np.asarray(self.bases, dtype=np.int64)[buffer]
         return out
 

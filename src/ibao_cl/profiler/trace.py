@@ -37,7 +37,7 @@ class TracedRun:
     output: np.ndarray  #: (H, W) float32 AO; uint32 packed normals ("normals"); (depth, area) records ("ibao-surfels")
     global_size: tuple[int, int]
     local_size: tuple[int, int]
-    texel_bytes: tuple[int, int, int]
+    texel_bytes: tuple[int, ...]  #: bytes per texel of each buffer the kernel reads (profiler.layout.BUFFER_NAMES)
     #: With ``record_loads``: every global load, TRACE_DTYPE rows whose ``fetch`` is the load's position in
     #: its work-item's execution order; else None.
     loads: np.ndarray | None = None
@@ -57,8 +57,8 @@ def decode_trace(slots: np.ndarray, stride: int) -> np.ndarray:
     out = np.empty(item.size, dtype=TRACE_DTYPE)
     out["item"], out["fetch"] = item, fetch
     out["x"] = words & np.uint32(0x7FFF)
-    out["y"] = (words >> np.uint32(15)) & np.uint32(0x7FFF)
-    out["buffer"] = words >> np.uint32(30)
+    out["y"] = (words >> np.uint32(15)) & np.uint32(0x3FFF)
+    out["buffer"] = words >> np.uint32(29)
     return out
 
 
