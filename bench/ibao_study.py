@@ -651,7 +651,7 @@ def timing_part(size=(1280, 720), samples=16, rounds=15, log=print):
     import ibao_cl.runtime as runtime
     from ibao_cl import scenes
     from ibao_cl.frame import upload_frame
-    from ibao_cl.ibao import IBAOParams, enqueue_ibao, enqueue_surfels
+    from ibao_cl.ibao import MAX_MIP_LEVELS, IBAOParams, chain_texels, enqueue_ibao, enqueue_surfels
     from ibao_cl.timing import span_ms
 
     old_source = subprocess.run(["git", "show", f"{BEFORE_COMMIT}:kernels/ibao.cl"], cwd=ROOT, check=True,
@@ -668,7 +668,8 @@ def timing_part(size=(1280, 720), samples=16, rounds=15, log=print):
     frame = upload_frame(g.depth, camera, None, device="pocl", tag="timing")
     rt = frame.runtime
     pixels = frame.shape.padded_pixels
-    surfels, out = rt.buffer("timing:surfels", pixels * 8), rt.buffer("timing:out", pixels * 4)
+    surfels = rt.buffer("timing:surfels", chain_texels(frame.shape, MAX_MIP_LEVELS) * 8)
+    out = rt.buffer("timing:out", pixels * 4)
     new = IBAOParams.check(radius=scene.radius, samples=samples)
     paper = IBAOParams.check(radius=scene.radius, samples=samples, form_factor="bunnell", pattern="fixed",
                              bias=0.05, strength=1.0, power=1.0)

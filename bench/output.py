@@ -46,6 +46,8 @@ def legend(report: dict) -> list[str]:
     ] + ([
         "  simulated    the profiler's L1 misses and DRAM bytes per frame along the path on a GPU cache model, "
         "and their swings (--profile)",
+        "  traffic      the profiler's DRAM bytes per pixel of every pass of the method (each traced and replayed "
+        "cold on the model, summed) on the quality view (--profile): bench.png's quality-against-traffic chart",
     ] if report.get("simulated_path") else [])
 
 
@@ -88,6 +90,13 @@ def table(report: dict) -> str:
         t = report["trace_switch"]
         lines.append(f"trace switch off: {t['kernel']} as built {t['ms']['as built']:.2f} ms, with its trace lines "
                      f"deleted {t['ms']['trace lines deleted']:.2f} ms (ratio {t['ratio']:.3f})")
+    if report.get("traffic"):
+        t = report["traffic"]
+        lines.append(f"modelled traffic ({t['preset']}, {t['size'][0]}x{t['size'][1]}, every pass replayed cold), "
+                     f"DRAM bytes per pixel; * the front of RMSE against it:")
+        for r in report["results"]:
+            lines.append(f"  {r['method']:16s} {r['samples']:2d} {r['dram_bytes_per_pixel']:8.1f}  "
+                         f"{_fmt(r.get('rmse'), '.4f')}  {'*' if r.get('traffic_pareto') else ''}")
     if report.get("simulated_path"):
         for name, sim in report["simulated_path"].items():
             lines.append(f"simulated ({sim['preset']}, {sim['size'][0]}x{sim['size'][1]}), {name}: L1 misses swing "
@@ -103,9 +112,12 @@ def write_json(report: dict, path: str | os.PathLike) -> None:
 
 
 def write_png(report: dict, path: str | os.PathLike) -> None:
-    """Fig. 5 (device ms against samples, one line per method), quality against time, frame time along the path."""
+    """Fig. 5 (device ms against samples, one line per method), quality against time, frame time along the
+    path; with ``--profile`` also quality against modelled memory traffic."""
     plt = pyplot()
-    fig, (left, middle, right) = plt.subplots(1, 3, figsize=(19, 4.8))
+    traffic = report.get("traffic")
+    fig, axes = plt.subplots(1, 4 if traffic else 3, figsize=(25 if traffic else 19, 4.8))
+    left, middle, right = axes[:3]
     methods = list(dict.fromkeys(r["method"] for r in report["results"]))
     for name in methods:
         rows = [r for r in report["results"] if r["method"] == name]
@@ -129,7 +141,11 @@ def write_png(report: dict, path: str | os.PathLike) -> None:
     right.set_title("performance swings")
     plot_pareto(middle, report["results"], "device_ms_median", "rmse",
                 xlabel=f"device time per frame at {size} (ms)")
-    for ax in (left, middle, right):
+    if traffic:
+        plot_pareto(axes[3], report["results"], "dram_bytes_per_pixel", "rmse", what="memory traffic",
+                    xlabel=f"modelled DRAM bytes per pixel, all passes ({traffic['preset']}, "
+                           f"{traffic['size'][0]}x{traffic['size'][1]})")
+    for ax in axes:
         ax.grid(True, alpha=0.3)
         ax.legend()
     fig.tight_layout()

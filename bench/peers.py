@@ -4,10 +4,11 @@ IBAO should be at least 8x faster than a numba IBAO and 50x than a NumPy
 one, measured in one run.  Both peers here compute what ``kernels/ibao.cl``
 computes, for the IBAO that ``ibao_cl.ibao``'s keywords choose (they take
 the same keywords, with the same defaults, and refuse what they do not
-implement: an emitter other than ``"solid"``, ``combine="sum"``, an
-orthographic camera):
+implement: an emitter other than ``"solid"``, ``combine="sum"``, the surfel
+mip chain, an orthographic camera):
 
-- the library's defaults: the surfel prepass, 8 interleaved patterns over a
+- the interleaved estimator of the library's defaults without the surfel mip
+  chain (:data:`INTERLEAVED_PARAMS`, a 128-pixel cap): the surfel prepass, 8 interleaved patterns over a
   4x4 tile (``interleaved_patterns``, ``TILE_SLOTS``), the disk form factor
   with the receiver gain 1 / (1 - bias), the final power 1.5 (x sqrt(x)),
   then the separable depth-aware de-interleaving filter (5 taps along rows,
@@ -38,7 +39,7 @@ numba peer agrees to a few float32 ulps (fastmath reorders).
 
 ``python bench/peers.py [--size 1280x720] [--samples 16] [--repeats 7] [--json out.json]``
 renders the nave's G-buffer (Embree) and times, in interleaved rounds after
-warm-up, for each of :data:`VARIANTS` (the defaults and the paper's): the
+warm-up, for each of :data:`VARIANTS` (the interleaved estimator and the paper's): the
 device time of IBAO (surfels, kernel and, for the defaults, the two filter
 passes; OpenCL events), the wall time of the ``ibao_cl.ibao`` call, and the
 wall time of each peer (NumPy in the first ``--numpy-repeats`` rounds only);
@@ -67,9 +68,11 @@ MIN_VIEW_COSINE, FADE_WIDTH = 0.2, 0.05
 #: The paper's variant of IBAO as ibao_cl.ibao's keywords (radius and samples free): the library's defaults until
 #: da09283.
 PEER_PARAMS = {"max_radius_px": 32.0, "bias": 0.05, "strength": 1.0, "emitter": "solid", "combine": "product",
-               "form_factor": "bunnell", "pattern": "fixed", "power": 1.0}
-#: The variants that ``python bench/peers.py`` measures: the library's defaults, and the paper's.
-VARIANTS = {"defaults": {}, "paper": PEER_PARAMS}
+               "form_factor": "bunnell", "pattern": "fixed", "power": 1.0, "mip_levels": 0}
+#: The interleaved IBAO without the surfel mip chain: the library's defaults before the chain (a 128-pixel cap).
+INTERLEAVED_PARAMS = {"max_radius_px": 128.0, "mip_levels": 0}
+#: The variants that ``python bench/peers.py`` measures: the interleaved estimator of the defaults, and the paper's.
+VARIANTS = {"interleaved": INTERLEAVED_PARAMS, "paper": PEER_PARAMS}
 #: Rows per block of the NumPy peer: 1280 x 16 float32 = 80 KiB per array, a few dozen arrays in the L2 cache;
 #: a multiple of the interleaved tile's 4 rows, so that every block starts on a tile row 0.
 BLOCK_ROWS = 16
@@ -82,11 +85,12 @@ PAD = len(DEINTERLEAVE_TAPS) // 2
 def peer_params(**keywords):
     """ibao_cl.ibao's keywords (its defaults where absent), checked by the library: the IBAO a peer computes.
 
-    The peers implement the emitter ``"solid"``, ``combine="product"`` and the pinhole camera only.
+    The peers implement the emitter ``"solid"``, ``combine="product"``, no surfel mip chain and the pinhole
+    camera only.
     """
     params = IBAOParams.check(**keywords)
-    if params.emitter != "solid" or params.combine != "product":
-        raise ValueError('the peers implement emitter="solid" and combine="product" only')
+    if params.emitter != "solid" or params.combine != "product" or params.mip_levels:
+        raise ValueError('the peers implement emitter="solid", combine="product" and mip_levels=0 only')
     return params
 
 

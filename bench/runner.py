@@ -18,7 +18,7 @@ import numpy as np
 import ibao_cl
 from ibao_cl import methods as registry
 from ibao_cl.frame import DeviceFrame, upload_frame
-from ibao_cl.ibao import IBAOParams, enqueue_ibao, enqueue_surfels
+from ibao_cl.ibao import IBAOParams, enqueue_ibao, enqueue_surfels, surfel_buffer
 from ibao_cl.runtime import Runtime, get_runtime
 from ibao_cl.timing import Timing, span_ms
 
@@ -185,11 +185,13 @@ def run_suite(suite: Suite, *, device=None, cache=None, profile: bool = False, p
         r["pareto"] = (r["method"], r["samples"]) in front
     trace_switch = trace_switch_ratio(rt, gb, camera, scene.radius, max(suite.repeats, 15))
     simulated = _simulated_path(suite, scene, device) if profile else None
+    traffic = _modelled_traffic(suite, scene, results, device) if profile else None
     return {
         "suite": suite.name, "machine": machine(rt), "ceilings": ceilings,
         "parameters": {k: (list(v) if isinstance(v, tuple) else v) for k, v in vars(suite).items()},
         "scene": scene.name, "radius": scene.radius, "results": results, "path": paths,
-        "simulated_path": simulated, "trace_switch": trace_switch, "seconds": time.time() - started,
+        "simulated_path": simulated, "traffic": traffic, "trace_switch": trace_switch,
+        "seconds": time.time() - started,
     }
 
 
@@ -209,7 +211,7 @@ def trace_switch_ratio(rt: Runtime, gb, camera, radius: float, repeats: int) -> 
 
     frame = upload_frame(gb.depth, camera, gb.normals, device=rt, tag="bench-trace")
     params = IBAOParams.check(radius=radius)
-    surfels = rt.buffer("bench-trace:surfels", frame.shape.padded_pixels * 8)
+    surfels = surfel_buffer(frame, params, "bench-trace:surfels")
     out = rt.buffer("bench-trace:out", frame.shape.padded_pixels * 4)
     enqueue_surfels(frame, params, surfels).wait()
     built, ndrange, args = _recorded_launch(rt, "ibao", lambda: enqueue_ibao(frame, params, out, surfels=surfels,
@@ -252,6 +254,31 @@ def _add_ratios(r: dict, results: list, ceilings: dict) -> None:
     r["fraction_of_nearby_gathers"] = r["gsamples_per_s"] / ceilings["gather_nearby_gsps"]
     r["fraction_of_div_sqrt"] = (r["gsamples_per_s"] * registry.method(r["method"]).div_sqrt_per_sample
                                  / ceilings["div_sqrt_gops"])
+
+
+#: The GPU model of the quality-against-traffic chart (the paper's own GPU).
+TRAFFIC_PRESET = "hd3870"
+
+
+def _modelled_traffic(suite: Suite, scene, results: list, device) -> dict:
+    """Every (method, samples) point's modelled DRAM bytes per pixel, all its passes summed
+    (:func:`ibao_cl.profiler.method_traffic`), on the view and at the size of the quality figures; each
+    result row gets ``dram_bytes_per_pixel`` and ``traffic_pareto`` (the front of RMSE against it)."""
+    from ibao_cl.gbuffer import render_gbuffer
+    from ibao_cl.profiler import method_traffic
+
+    camera = scene.camera(*suite.quality_size)
+    gb = render_gbuffer(scene.mesh, camera, scene.pose)
+    passes = {}
+    for r in results:
+        traffic = method_traffic(r["method"], gb.depth, camera, radius=scene.radius, samples=r["samples"],
+                                 preset=TRAFFIC_PRESET, normals=gb.normals, device=device)
+        r["dram_bytes_per_pixel"] = traffic["dram_bytes_per_pixel"]
+        passes[f"{r['method']}/{r['samples']}"] = traffic["passes"]
+    front = pareto_front(results, "dram_bytes_per_pixel", "rmse")
+    for r in results:
+        r["traffic_pareto"] = (r["method"], r["samples"]) in front
+    return {"preset": TRAFFIC_PRESET, "size": list(suite.quality_size), "passes": passes}
 
 
 def _simulated_path(suite: Suite, scene, device) -> dict:

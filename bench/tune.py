@@ -79,7 +79,7 @@ SSAO_GRID = {
     "blur_radius": (1, 2, 3, 4),
     "depth_tolerance": (0.05, 0.1, 0.2, 0.3),
 }
-IBAO_DEFAULT = signature_defaults(ibao, ("strength", "bias", "emitter", "combine"))
+IBAO_DEFAULT = signature_defaults(ibao, ("strength", "bias", "emitter", "combine", "mip_levels"))
 IBAO_GRID = {
     "strength": (0.5, 0.75, 0.875, 1.0, 1.125, 1.25, 1.5, 2.0, 2.5, 3.0),
     "bias": (0.0, 0.05, 0.1, 0.15, 0.2, 0.3),
@@ -186,8 +186,10 @@ def tune_ibao(cases, runtime) -> dict:
     for emitter in EMITTERS:
         for combine in COMBINES:
             objective = Objective("ibao", cases["tune"], runtime)
-            best, lines = coordinate_search(objective, {**IBAO_DEFAULT, "emitter": emitter, "combine": combine},
-                                            IBAO_GRID)
+            start = {**IBAO_DEFAULT, "emitter": emitter, "combine": combine}
+            if emitter != "solid":  # the surfel mip chain holds no normals
+                start["mip_levels"] = 0
+            best, lines = coordinate_search(objective, start, IBAO_GRID)
             variants[f"{emitter}/{combine}"] = {
                 "best": best, "lines": lines,
                 "sets": sets(score("ibao", best, cases["all"], (TUNE_SAMPLES,), runtime)),

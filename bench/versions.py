@@ -54,7 +54,8 @@ out, out2 = (rt.buffer(f"versions:{k}", frame.shape.padded_pixels * 4) for k in 
 cases = {"ibao": lambda: [ib.enqueue_ibao(frame, ip, out)], "ssao": lambda: [ss.enqueue_ssao(frame, sp, out)],
          "bilateral": lambda: [bl.enqueue_bilateral(frame, bp, out, out2)]}
 if hasattr(ib, "enqueue_surfels"):
-    surfels = rt.buffer("versions:surfels", frame.shape.padded_pixels * 8)
+    surfels = (ib.surfel_buffer(frame, ip) if hasattr(ib, "surfel_buffer")  # with the mip chain
+               else rt.buffer("versions:surfels", frame.shape.padded_pixels * 8))
     cases["ibao"] = lambda: [ib.enqueue_surfels(frame, ip, surfels), ib.enqueue_ibao(frame, ip, out, surfels=surfels)]
 
 def span(events):

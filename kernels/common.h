@@ -407,11 +407,11 @@ inline vuint oct_encode(vec3 n) {
 #define BUF_AO 2u
 /* Level m >= 1 of IBAO's surfel mip chain (kernels/ibao.cl): buffers 3 .. 2 + MAX_MIP_LEVELS, each
  * its own texture of ceil(W / 2^m) x ceil(H / 2^m) texels; level 0 is BUF_DEPTH. */
-#define MAX_MIP_LEVELS 5
+#define MAX_MIP_LEVELS 7
 #define BUF_MIP(m) ((m) == 0 ? BUF_DEPTH : (uint)(2 + (m)))
-/* A texel as the trace and the load record store it: (buffer << 29) | (y << 15) | x, with
- * x < 2^15 and y < 2^14 (traced images are at most 32767 x 16383). */
-#define TEXEL_WORD(buf, x, y) (((uint)(buf) << 29) | ((uint)(y) << 15) | (uint)(x))
+/* A texel as the trace and the load record store it: (buffer << 28) | (y << 15) | x, with
+ * x < 2^15 and y < 2^13 (traced images are at most 32767 x 8191 pixels). */
+#define TEXEL_WORD(buf, x, y) (((uint)(buf) << 28) | ((uint)(y) << 15) | (uint)(x))
 
 /* Whether this work-item's pixel lies in the image (LANES = 1; lane vectors: always). */
 #if LANES == 1

@@ -49,7 +49,7 @@
  * The region radius is then r = min(R fy / d_p, max_radius_px 2^L), and a sample
  * at distance rho = r |offset| from p reads level
  *   m = 0 where rho <= max_radius_px, else the m with
- *   max_radius_px 2^(m-1) < rho <= max_radius_px 2^m,
+ *   max_radius_px 2^(m-1) < rho <= max_radius_px 2^m   (m = ceil(log4 (rho / max_radius_px)^2)),
  * so that, in the texels of its own level, every sample lies within
  * max_radius_px of p: each level's footprint keeps the paper's bound while the
  * region covers the whole radius R (up to 2^L times the cap).  A coarse sample
@@ -267,8 +267,10 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
     /* Step 1: the bounded 2-D region; each sample's share of it is
      * pi r^2 / NS pixels, and A_q / pi = (r^2 / NS) a_q. */
 #if IBAO_MIP_LEVELS
-    /* The mip chain keeps every level's footprint within max_radius_px texels. */
+    /* The mip chain keeps every level's footprint within max_radius_px texels; (r / max_radius_px)^2
+     * scales a sample's squared offset into its level's test. */
     const vfloat r_px = v_min(radius * pixels_per_unit(cam, d), (vfloat)(max_radius_px * (float)(1 << IBAO_MIP_LEVELS)));
+    const vfloat reach_scale = r_px * r_px * (1.0f / (max_radius_px * max_radius_px));
 #else
     const vfloat r_px = v_min(radius * pixels_per_unit(cam, d), (vfloat)max_radius_px);
 #endif
@@ -311,22 +313,25 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
         const vfloat qyf = v_floor(v + r_px * off_y);
         const vint qx = v_int(qxf), qy = v_int(qyf);
 #if IBAO_MIP_LEVELS
-        /* q's level m: rho^2 = r^2 |offset|^2 against (max_radius_px 2^(m-1))^2; its texel (lx, ly)
-         * there, where the row pitch and base of level m apply. */
-        const vfloat reach2 = r_px * r_px * (off_x * off_x + off_y * off_y);
-        vint level = 0, level_base = 0, level_pitch = pitch;
+        /* q's level m = ceil(log4 x), x = (rho / max_radius_px)^2, clamped to [0, L]: ceil(log2 x) is
+         * the exponent of x's bits less one ulp (an exact power of two falls below), and
+         * ceil(log4 x) = ceil(ceil(log2 x) / 2).  Then its texel (lx, ly) on level m, where the row
+         * pitch and base of level m apply. */
+        const vfloat x_reach = reach_scale * (off_x * off_x + off_y * off_y);
+        const vint log2_ceil = ((v_as_int(x_reach) - 1) >> 23) - 126;
+        const vint level = v_min(v_max((log2_ceil + 1) >> 1, (vint)0), (vint)IBAO_MIP_LEVELS);
+        vint level_base = 0, level_pitch = pitch;
         for (int m = 1; m <= IBAO_MIP_LEVELS; ++m) {
-            const float bound = max_radius_px * (float)(1 << (m - 1));
-            const vint coarser = reach2 > bound * bound;
-            level = v_select(coarser, (vint)m, level);
-            level_base = v_select(coarser, (vint)mip_layout[2 * m], level_base);
-            level_pitch = v_select(coarser, (vint)mip_layout[2 * m + 1], level_pitch);
+            const vint here = level == m;
+            level_base = v_select(here, (vint)mip_layout[2 * m], level_base);
+            level_pitch = v_select(here, (vint)mip_layout[2 * m + 1], level_pitch);
         }
         const vint lx = qx >> level, ly = qy >> level;
         const vint own_x = l.j >> level, own_y = (vint)l.i >> level;
         const vfloat texel = v_float((vint)1 << level); /* the level's texel, in pixels */
 #else
         const vint lx = qx, ly = qy, own_x = l.j, own_y = l.i;
+        const int level = 0;
 #endif
         const vint inside = surf & (qx >= 0) & (qx < width) & (qy >= 0) & (qy < height) &
                             ((lx != own_x) | (ly != own_y));

@@ -274,7 +274,7 @@ def test_trace_checks_say_the_same_on_both_engines(engine):
     cases += [(swapped, "sorted"), (repeated, "sorted")]
     for field, value, words in (("x", 16, "'x' must lie in"), ("y", -1, "'y' must lie in"),
                                 ("item", geo.items, "'item' must lie in"), ("fetch", -2, "'fetch' must be >= 0"),
-                                ("buffer", 3, "'buffer' must be 0")):
+                                ("buffer", 10, "'buffer' must be 0")):  # 3..9: IBAO's mip levels
         bad = good.copy()
         bad[field][7] = value
         cases.append((bad, words))
@@ -287,9 +287,9 @@ def test_trace_checks_say_the_same_on_both_engines(engine):
 
 
 def _encode(trace, items, stride):
-    """The raw trace buffer that decodes to ``trace`` (kernels/common.h: x | y << 15 | buffer << 29)."""
+    """The raw trace buffer that decodes to ``trace`` (kernels/common.h: x | y << 15 | buffer << 28)."""
     slots = np.full(items * stride, UNUSED, dtype=np.uint32)
-    words = trace["x"].astype(np.uint32) | trace["y"].astype(np.uint32) << 15 | trace["buffer"].astype(np.uint32) << 29
+    words = trace["x"].astype(np.uint32) | trace["y"].astype(np.uint32) << 15 | trace["buffer"].astype(np.uint32) << 28
     slots[trace["item"].astype(np.int64) * stride + trace["fetch"]] = words
     return slots
 
@@ -317,7 +317,7 @@ def test_engines_agree_on_decoding(engine, monkeypatch):
     words = rng.integers(0, UNUSED, 6000, dtype=np.uint32)  # every bit pattern but UNUSED, buffer bits 0-3 included
     sparse = np.where(rng.random(6000) < 0.3, words, UNUSED)  # mostly unused slots
     one = np.full(6 * 5, UNUSED, dtype=np.uint32)
-    one[13] = 7 | 9 << 15 | 2 << 30  # a single fetch: item 2, fetch 3
+    one[13] = 7 | 9 << 15 | 2 << 28  # a single fetch: item 2, fetch 3 (kernels/common.h, TEXEL_WORD)
     cases = [("empty", np.zeros(0, np.uint32), 4), ("all unused", np.full(40, UNUSED, np.uint32), 8),
              ("one fetch", one, 5), ("all used", words, 12), ("sparse", sparse, 12), ("stride 1", sparse, 1),
              ("one item", sparse, sparse.size)]
@@ -378,7 +378,9 @@ def test_engines_agree_on_report_sums(engine, monkeypatch, preset):
         what = f"{name} {preset}"
         arr = issue.check_trace(trace, geo)
         monkeypatch.setattr(compiled, "ENGINE", "numpy")
-        rp = issue.replay_checked(arr, geo, p, labels, n_labels)
+        kernel = ibao_cl.methods.KERNELS.get(name.split(",")[0])  # a real run: its kernel's texels (IBAO's mip levels)
+        texel_bytes = kernel.texel_bytes if kernel is not None else (4, 4, 4)
+        rp = issue.replay_checked(arr, geo, p, labels, n_labels, texel_bytes)
         want_lines = report._unique_lines_per_group(rp, geo.groups)
         want_sums = report._label_sums(rp, n_labels, geo.groups)
         want_foot = report._footprints(arr, labels, n_labels)
@@ -393,7 +395,8 @@ def test_engines_agree_on_report_sums(engine, monkeypatch, preset):
         if name.startswith("random") or name.endswith("label"):
             continue
         reports = both_engines(lambda: report.build_report(trace, depth, local_size=(geo.local_x, geo.local_y),
-                                                           preset=p, global_size=(geo.global_x, geo.global_y)),
+                                                           preset=p, global_size=(geo.global_x, geo.global_y),
+                                                           texel_bytes=texel_bytes),
                                monkeypatch)
         assert reports[0] == reports[1], what
     assert compiled.unique_lines_per_group(np.zeros(2, np.int64), np.ones(2, np.int32),

@@ -76,6 +76,9 @@ def test_bad_common_parameters(method, kwargs, message):
     ({"strength": 1e39}, GAIN_RANGE.format("strength")),
     ({"emitter": "back"}, "emitter must be one of"),
     ({"combine": "max"}, "combine must be one of"),
+    ({"mip_levels": 8}, "mip_levels must"),
+    ({"mip_levels": -1}, "mip_levels must"),
+    ({"emitter": "front"}, "mip_levels=7 needs emitter='solid'"),
 ])
 def test_bad_ibao_parameters(kwargs, message):
     with pytest.raises((ValueError, TypeError), match=message):

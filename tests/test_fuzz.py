@@ -190,6 +190,8 @@ def _params(rng, method, depth_scale, wrong):
             emitter=_pick(rng, ("solid", "front", "both")),
             combine=_pick(rng, ("product", "sum")),
         )
+        # The mip chain holds no normals: it comes with the solid emitter only.
+        params["mip_levels"] = int(rng.integers(0, 8)) if params["emitter"] == "solid" else 0
     else:
         params.update(
             bias=None if rng.random() < 0.4 else pick("bias", _checks.SSAO_BIAS_RANGE,

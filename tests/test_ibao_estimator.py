@@ -180,18 +180,22 @@ def sphere_profile_errors(ao, floor, rho):
     return np.array(out)
 
 
-def test_sphere_contact_darkens_toward_the_contact_and_beats_the_paper():
+@pytest.mark.parametrize("mip_levels,far_tolerance", [(0, 0.05), (None, 0.08)], ids=["no-mip", "defaults"])
+def test_sphere_contact_darkens_toward_the_contact_and_beats_the_paper(mip_levels, far_tolerance):
     hit, floor, rho = sphere_scene()
-    profile = sphere_profile_errors(_ibao(hit, SPHERE_CAMERA, radius=R), floor, rho)
+    chain = {} if mip_levels is None else {"mip_levels": mip_levels, "max_radius_px": 128.0}
+    profile = sphere_profile_errors(_ibao(hit, SPHERE_CAMERA, radius=R, **chain), floor, rho)
     paper = sphere_profile_errors(_ibao(hit, SPHERE_CAMERA, radius=R, **PAPER), floor, rho)
     ao, exact = profile[:, 0], profile[:, 1]
     assert np.all(np.diff(ao) > 0)  # brighter with every bin away from the contact
-    # From half a radius out the profile follows the closed form (here within 0.015; on the Embree
-    # view of the study -0.001 .. +0.011 beyond 0.5 R).  Nearer the contact the occluder is the
-    # sphere's underside, which no depth buffer holds: IBAO stays too bright there (here +0.36 and
-    # +0.12; the study +0.48 and +0.28), but darker than the paper's variant by 0.12-0.13 (0.05 at
-    # 0.5-0.75 R).
-    assert np.abs(ao[2:] - exact[2:]).max() <= 0.05, ao - exact
+    # From half a radius out the profile follows the closed form (without the mip chain here within
+    # 0.015; on the Embree view of the study -0.001 .. +0.011 beyond 0.5 R).  The defaults' chain reads
+    # the sphere's silhouette from coarse texels whose area-weighted mean depth mixes the sphere with
+    # the grazing floor behind it (the floor's texels weigh up to 5x by their tilt): +0.066 at 0.5-0.75 R
+    # here.  Nearer the contact the occluder is the sphere's underside, which no depth buffer holds:
+    # IBAO stays too bright there (here +0.36 / +0.44 and +0.12 / +0.18; the study +0.48 and +0.28),
+    # but darker than the paper's variant.
+    assert np.abs(ao[2:] - exact[2:]).max() <= far_tolerance, ao - exact
     assert np.all(ao[:2] - exact[:2] <= 0.45), ao - exact
     assert np.all(paper[:2, 0] - ao[:2] >= 0.08) and paper[2, 0] - ao[2] >= 0.02, paper[:, 0] - ao
 
@@ -310,10 +314,14 @@ def _bumpy(camera):
 @pytest.mark.parametrize("params", [
     dict(form_factor="disk", pattern="interleaved", power=1.0),
     dict(form_factor="disk", pattern="interleaved", power=2.375, bias=0.3, strength=0.9, samples=9),
-    dict(form_factor="disk", pattern="fixed", power=1.5, combine="sum", emitter="both"),
+    dict(form_factor="disk", pattern="fixed", power=1.5, combine="sum", emitter="both", mip_levels=0),
     dict(form_factor="bunnell", pattern="fixed", power=1.0, bias=0.05),
-    dict(form_factor="bunnell", pattern="interleaved", power=0.625, emitter="front"),
-], ids=["defaults", "odd-samples-power", "fixed-disk-sum", "paper", "bunnell-interleaved"])
+    dict(form_factor="bunnell", pattern="interleaved", power=0.625, emitter="front", mip_levels=0),
+    dict(form_factor="disk", pattern="interleaved", max_radius_px=2.0, mip_levels=3),
+    dict(form_factor="bunnell", pattern="fixed", max_radius_px=1.5, mip_levels=7, combine="sum"),
+    dict(mip_levels=0),
+], ids=["defaults", "odd-samples-power", "fixed-disk-sum", "paper", "bunnell-interleaved", "mip-3", "mip-7-fixed",
+        "no-mip"])
 def test_kernel_matches_twin_bit_for_bit(camera, lanes, params):
     depth, normals = _bumpy(camera)
     params = {"radius": 1.1, "samples": 12, "max_radius_px": 14.0, "bias": 0.2, "strength": 1.0,
@@ -327,7 +335,8 @@ def test_kernel_matches_twin_bit_for_bit(camera, lanes, params):
     twin = twins.ibao(depth, camera, packed, disk_pattern(checked.samples), radius=checked.radius,
                       max_radius_px=checked.max_radius_px, bias=checked.bias, strength=checked.strength,
                       emitter=checked.emitter, combine=checked.combine, form_factor=checked.form_factor,
-                      interleaved=checked.pattern == "interleaved", power=checked.power)
+                      interleaved=checked.pattern == "interleaved", power=checked.power,
+                      mip_levels=checked.mip_levels)
     assert np.array_equal(kernel, twin)
 
 

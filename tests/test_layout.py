@@ -105,6 +105,24 @@ def test_address_map_separates_buffers():
     assert a.tolist() == [4, mixed.bases[1] + 8, mixed.bases[2] + 4]
 
 
+@pytest.mark.parametrize("layout", [LinearLayout(), BlockLinearLayout(16), MicroTileLayout(8), MortonLayout()],
+                         ids=lambda layout: layout.name)
+def test_mip_levels_are_textures_of_their_own_size(layout):
+    """Buffer 2 + m is mip level m: ceil(W / 2^m) x ceil(H / 2^m) texels, bijective inside its own range."""
+    amap = AddressMap(37, 23, layout, texel_bytes=(8, 4, 4, 8, 8, 8))
+    assert [amap.shape(b) for b in range(6)] == [(37, 23), (37, 23), (37, 23), (19, 12), (10, 6), (5, 3)]
+    for b in range(3, 6):
+        w, h = amap.shape(b)
+        assert amap.sizes[b] == layout.size_bytes(width=w, height=h, texel_bytes=8)
+        y, x = np.mgrid[0:h, 0:w]
+        addr = amap.addresses(x.ravel(), y.ravel(), np.full(x.size, b), check=False)
+        assert np.unique(addr).size == x.size
+        assert addr.min() >= amap.bases[b] and addr.max() < amap.bases[b] + amap.sizes[b]
+        assert amap.bases[b] >= amap.bases[b - 1] + amap.sizes[b - 1]
+    with pytest.raises(ValueError, match="at most 10"):
+        AddressMap(8, 8, LinearLayout(), texel_bytes=(4,) * 11)
+
+
 def test_trace_addresses():
     t = np.zeros(3, dtype=TRACE_DTYPE)
     t["x"], t["y"], t["buffer"] = [0, 5, 5], [0, 1, 1], [0, 0, 1]

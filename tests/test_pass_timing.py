@@ -37,16 +37,18 @@ def test_profile_and_bench_time_the_same_passes(name):
     frame = upload_frame(depth, CAMERA, normals, tag="pass-timing")
     out = frame.runtime.buffer("pass-timing:out", frame.shape.padded_pixels * 4)
     enqueue = m.pipeline(frame, {"samples": 16}, out)
-    timers = {k: kernel_timer(k, depth, CAMERA, normals=normals, samples=16) for k in m.kernels}
-    assert len(enqueue()) == len(m.kernels)  # one event per pass, in the order of m.kernels (and a warm-up)
-    in_pipeline = {k: [] for k in m.kernels}
-    alone = {k: [] for k in m.kernels}
+    passes = m.passes_of({"samples": 16})
+    assert {k for k, _ in passes} <= set(m.kernels)
+    timers = [kernel_timer(k, depth, CAMERA, normals=normals, samples=16, **extra) for k, extra in passes]
+    assert len(enqueue()) == len(passes)  # one event per pass, in the order of m.passes_of (and a warm-up)
+    in_pipeline = [[] for _ in passes]
+    alone = [[] for _ in passes]
     for _ in range(ROUNDS):  # interleaved, so that the machine's load affects both alike
-        for k, event in zip(m.kernels, enqueue()):
-            in_pipeline[k].append(_duration_ms(event))
-        for k, timer in timers.items():
-            alone[k].append(timer())
-    for k in (m.main,):
-        ratio = np.median(alone[k]) / np.median(in_pipeline[k])
-        assert 1 / AGREEMENT < ratio < AGREEMENT, (f"{k}: profile's timer {np.median(alone[k]):.3f} ms, the "
-                                                   f"pipeline's pass {np.median(in_pipeline[k]):.3f} ms")
+        for times, event in zip(in_pipeline, enqueue()):
+            times.append(_duration_ms(event))
+        for times, timer in zip(alone, timers):
+            times.append(timer())
+    main = [k for k, _ in passes].index(m.main)
+    ratio = np.median(alone[main]) / np.median(in_pipeline[main])
+    assert 1 / AGREEMENT < ratio < AGREEMENT, (f"{m.main}: profile's timer {np.median(alone[main]):.3f} ms, the "
+                                               f"pipeline's pass {np.median(in_pipeline[main]):.3f} ms")

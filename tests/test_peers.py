@@ -1,7 +1,8 @@
 """bench/peers.py: the NumPy and numba IBAO peers compute what ibao_cl.ibao computes (small views, PoCL).
 
-Both variants that ``python bench/peers.py`` measures: the library's defaults (interleaved patterns, the disk
-form factor, power 1.5, the de-interleaving filter) and the paper's (``peers.PEER_PARAMS``).
+Both variants that ``python bench/peers.py`` measures: the interleaved estimator of the library's defaults
+without the surfel mip chain (interleaved patterns, the disk form factor, power 1.5, the de-interleaving filter)
+and the paper's (``peers.PEER_PARAMS``).
 """
 
 import numpy as np
@@ -67,8 +68,10 @@ def test_numba_peer_matches_library(scene, variant, case):
     assert np.all(got[~np.isfinite(depth) | (depth <= 0)] == 1.0)
 
 
-def test_peers_default_to_the_library_defaults():
-    assert peers.peer_params() == IBAOParams.check()
+def test_peers_take_the_library_defaults_but_the_mip_chain():
+    from dataclasses import replace
+
+    assert peers.peer_params(mip_levels=0) == replace(IBAOParams.check(), mip_levels=0)
     assert peers.peer_params(**peers.PEER_PARAMS).pattern == "fixed"
 
 
@@ -84,7 +87,7 @@ def test_peers_refuse_orthographic_cameras(peer):
 
 
 @pytest.mark.parametrize("peer", _peers(), ids=lambda peer: peer.__name__)
-@pytest.mark.parametrize("keywords", [{"emitter": "front"}, {"combine": "sum"}])
+@pytest.mark.parametrize("keywords", [{"emitter": "front", "mip_levels": 0}, {"combine": "sum"}, {}])
 def test_peers_refuse_what_they_do_not_implement(peer, keywords):
     with pytest.raises(ValueError, match="the peers implement"):
         peer(np.ones((8, 8), np.float32), CAMERA, np.zeros((8, 8, 3), np.float32), **keywords)

@@ -60,20 +60,23 @@ def test_ssao_trace(scene, camera, local_size):
 
 @pytest.mark.parametrize("scene", SCENES)
 @pytest.mark.parametrize("camera", [CAMERA, ORTHO], ids=["perspective", "orthographic"])
-@pytest.mark.parametrize("emitter", ["solid", "front"])
-def test_ibao_trace(scene, camera, emitter):
+@pytest.mark.parametrize("emitter,max_px,mip_levels", [("solid", 9.0, 0), ("front", 9.0, 0), ("solid", 2.0, 3),
+                                                        ("solid", 1.0, 7)])
+def test_ibao_trace(scene, camera, emitter, max_px, mip_levels):
+    """Slot 2 + k is sample k's texel at its level: buffer 0 at level 0, buffer 2 + m at mip level m."""
     depth, normals, packed = _inputs(scene, camera)
-    run = trace_kernel("ibao", depth, camera, normals=normals, radius=1.2, samples=10, max_radius_px=9.0,
-                       emitter=emitter)
+    keywords = dict(radius=1.2, samples=10, max_radius_px=max_px, emitter=emitter, mip_levels=mip_levels)
+    run = trace_kernel("ibao", depth, camera, normals=normals, **keywords)
     record = []
-    params = IBAOParams.check(radius=1.2, samples=10, max_radius_px=9.0, emitter=emitter)
-    twin = twins.ibao(depth, camera, packed, disk_pattern(10), radius=1.2, max_radius_px=9.0, bias=params.bias,
+    params = IBAOParams.check(**keywords)
+    twin = twins.ibao(depth, camera, packed, disk_pattern(10), radius=1.2, max_radius_px=max_px, bias=params.bias,
                       strength=params.strength, emitter=emitter, combine=params.combine, record=record,
-                      filtered=False)
+                      filtered=False, mip_levels=mip_levels)
     _check(run, record, camera)
+    if mip_levels:
+        assert np.any(run.trace["buffer"] >= 3), "some samples read the mip chain"
     assert np.array_equal(run.output, twin)  # the sampling pass's own output, before the de-interleaving passes
-    untraced = ibao_cl.ibao(depth, camera, normals=normals, radius=1.2, samples=10, max_radius_px=9.0,
-                            emitter=emitter)  # the method: this pass, then the de-interleaving passes
+    untraced = ibao_cl.ibao(depth, camera, normals=normals, **keywords)  # this pass, then the de-interleaving passes
     assert np.array_equal(twins.ibao_deinterleave(run.output, np.asarray(depth, np.float32)), untraced)
 
 
@@ -106,6 +109,50 @@ def test_prepass_traces(scene):
     assert np.array_equal(run.output["depth"], surfel_depth) and np.array_equal(run.output["area"], surfel_area)
 
 
+@pytest.mark.parametrize("scene", SCENES)
+def test_mip_pass_trace(scene):
+    """ibao-mip: each level-1 texel reads its four children of level 0 (fewer on the odd last row and
+    column); its output is level 1, the twin's bits."""
+    depth, normals, packed = _inputs(scene, CAMERA)
+    run = trace_kernel("ibao-mip", depth, CAMERA, normals=normals, mip_levels=1)
+    record = []
+    chain = twins.ibao_surfel_mip(*twins.ibao_surfels(depth, CAMERA, packed), 1, record=record)
+    _check(run, record, CAMERA)
+    h, w = chain[1][0].shape
+    assert (h, w) == (-(-CAMERA.height // 2), -(-CAMERA.width // 2))
+    assert np.array_equal(run.output["depth"][:h, :w], chain[1][0])
+    assert np.array_equal(run.output["area"][:h, :w], chain[1][1])
+
+
+def test_mip_pass_needs_a_chain():
+    depth, normals, _ = _inputs("sphere", CAMERA)
+    with pytest.raises(ibao_cl.InputError, match="mip_levels >= 1"):
+        trace_kernel("ibao-mip", depth, CAMERA, normals=normals, mip_levels=0)
+
+
+@pytest.mark.parametrize("scene", SCENES)
+def test_local_tile_with_the_mip_chain_is_the_same_ao(scene):
+    """The tile holds level 0; samples on coarser levels read global memory, at slots after the tile's."""
+    depth, normals, packed = _inputs(scene, CAMERA)
+    params = dict(radius=1.2, samples=10, max_radius_px=2.0, mip_levels=3)
+    tiled = trace_kernel("ibao-tiled", depth, CAMERA, normals=normals, **params)
+    plain = trace_kernel("ibao", depth, CAMERA, normals=normals, **params)
+    assert np.array_equal(tiled.output, plain.output)
+    coarse = tiled.trace[tiled.trace["buffer"] >= 3]
+    plain_coarse = plain.trace[plain.trace["buffer"] >= 3]
+    assert coarse.size == plain_coarse.size > 0  # the same coarse fetches, and only level 0 from the tile
+    assert np.all(tiled.trace[tiled.trace["buffer"] < 3]["buffer"] == np.where(
+        tiled.trace[tiled.trace["buffer"] < 3]["fetch"] == 1, 1, 0))
+
+
+def test_a_trace_larger_than_its_words_can_name_is_refused():
+    from ibao_cl.profiler.trace import MAX_TRACED_HEIGHT
+
+    camera = ibao_cl.Camera.from_fov(4, MAX_TRACED_HEIGHT + 1, 60.0)
+    with pytest.raises(ibao_cl.InputError, match="a traced image is at most"):
+        trace_kernel("ibao", np.ones((MAX_TRACED_HEIGHT + 1, 4), np.float32), camera)
+
+
 def test_fetch_counts_are_the_promised_ones():
     """Empty pixels fetch their depth only; SSAO fetches at most 2 + N, IBAO ("solid") 2 + N."""
     depth, normals, _ = _inputs("random-1", CAMERA)
@@ -124,7 +171,7 @@ def test_fetch_counts_are_the_promised_ones():
 def test_ibao_local_tile_is_the_same_ao_and_traces_its_tile(scene, emitter, local_size):
     """The GPU variant reads its samples from a local-memory tile: same bits; its global reads are the tile's."""
     depth, normals, packed = _inputs(scene, CAMERA)
-    params = dict(radius=1.2, samples=10, max_radius_px=5.0, emitter=emitter)
+    params = dict(radius=1.2, samples=10, max_radius_px=5.0, emitter=emitter, mip_levels=0)
     run = trace_kernel("ibao-tiled", depth, CAMERA, normals=normals, local_size=local_size, **params)
     plain = trace_kernel("ibao", depth, CAMERA, normals=normals, local_size=local_size, **params)
     assert np.array_equal(run.output, plain.output)
@@ -175,7 +222,7 @@ class _FakeGPUFrame:
         return (1280, 720), (16, 8)
 
 
-@pytest.mark.parametrize("max_radius_px,samples,emitter,expected", [
+@pytest.mark.parametrize("max_radius_px,samples,emitter,expected", [  # (without the mip chain)
     (4.0, 16, "solid", 5),      # 26 x 18 texels for 128 pixels x 16 samples: fewer reads, 3.7 KiB
     (4.0, 1, "solid", 0),       # more tile texels than sample fetches
     (32.0, 64, "solid", 0),     # 82 x 74 texels of 8 bytes: beyond 75 % of 48 KiB
@@ -185,7 +232,7 @@ class _FakeGPUFrame:
 def test_gpus_take_the_local_tile_where_it_fits_and_saves_reads(max_radius_px, samples, emitter, expected):
     from ibao_cl.ibao import tile_apron
 
-    params = IBAOParams.check(max_radius_px=max_radius_px, samples=samples, emitter=emitter)
+    params = IBAOParams.check(max_radius_px=max_radius_px, samples=samples, emitter=emitter, mip_levels=0)
     assert tile_apron(_FakeGPUFrame(), params) == expected
 
 
@@ -247,9 +294,13 @@ RECORDED = [
     pytest.param("vbao-raw", dict(samples=12, radius=1.0), id="vbao-raw"),
     pytest.param("ibao-surfels", {}, id="ibao-surfels"),
     pytest.param("ibao", dict(samples=10, radius=1.2, max_radius_px=9.0), id="ibao"),
-    pytest.param("ibao", dict(samples=10, radius=1.2, max_radius_px=9.0, emitter="front"), id="ibao-front"),
+    pytest.param("ibao", dict(samples=10, radius=1.2, max_radius_px=9.0, emitter="front", mip_levels=0),
+                 id="ibao-front"),
+    pytest.param("ibao", dict(samples=10, radius=1.2, max_radius_px=2.0, mip_levels=4), id="ibao-mip"),
+    pytest.param("ibao-mip", dict(mip_levels=2), id="ibao-mip-pass"),
     pytest.param("ibao-tiled", dict(samples=10, radius=1.2, max_radius_px=5.0), id="ibao-tiled"),
-    pytest.param("ibao-tiled", dict(samples=10, radius=1.2, max_radius_px=5.0, emitter="both"), id="ibao-tiled-both"),
+    pytest.param("ibao-tiled", dict(samples=10, radius=1.2, max_radius_px=5.0, emitter="both", mip_levels=0),
+                 id="ibao-tiled-both"),
     pytest.param("ibao-deinterleave-rows", {}, id="ibao-deinterleave-rows"),
     pytest.param("ibao-deinterleave-columns", {}, id="ibao-deinterleave-columns"),
 ]
@@ -272,7 +323,9 @@ def test_load_record_is_the_trace(kernel, params, camera):
     _assert_loads_are_the_trace(run)
     gx, gy = run.global_size
     x, y = run.trace["item"] % gx, run.trace["item"] // gx
-    if kernel != "ibao-tiled":  # the tile's loads are the work-group's, padding work-items included
+    if kernel == "ibao-mip":  # its work-items are level-1 texels, each reading its children
+        assert np.all((x < -(-camera.width // 2)) & (y < -(-camera.height // 2))), "a work-item beyond level 1 loaded"
+    elif kernel != "ibao-tiled":  # the tile's loads are the work-group's, padding work-items included
         assert np.all((x < camera.width) & (y < camera.height)), "a padding work-item loaded"
         empty = ~twins.has_surface(depth)[y, x]
         assert np.all(run.trace["fetch"][empty] == 0), "a pixel without a surface loaded more than its depth"

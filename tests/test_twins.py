@@ -194,11 +194,42 @@ def test_ibao_matches_twin(scene, kind, given, samples, radius, max_px, emitter,
     depth, normals = _inputs(scene, camera, given)
     frame, packed = _frame(depth, camera, normals)
     params = IBAOParams.check(radius=radius, samples=samples, max_radius_px=max_px, bias=0.1, strength=1.2,
-                              emitter=emitter, combine=combine)
+                              emitter=emitter, combine=combine, mip_levels=7 if emitter == "solid" else 0)
     kernel = _run(frame, enqueue_ibao, params)
     twin = twins.ibao(depth, camera, packed, disk_pattern(samples), radius=radius, max_radius_px=max_px,
                       bias=0.1, strength=1.2, emitter=emitter, combine=combine)
     _assert_close(kernel, twin)
+
+
+@pytest.mark.parametrize("scene,kind,given", CASES)
+@pytest.mark.parametrize("max_px,mip_levels,interleaved", [(2.0, 3, True), (1.0, 7, False), (4.0, 7, True)])
+def test_ibao_with_the_mip_chain_matches_twin(scene, kind, given, max_px, mip_levels, interleaved):
+    camera = _camera(kind)
+    depth, normals = _inputs(scene, camera, given)
+    frame, packed = _frame(depth, camera, normals)
+    params = IBAOParams.check(radius=1.3, samples=12, max_radius_px=max_px, mip_levels=mip_levels,
+                              pattern="interleaved" if interleaved else "fixed")
+    kernel = _run(frame, enqueue_ibao, params)
+    twin = twins.ibao(depth, camera, packed, disk_pattern(12), radius=1.3, max_radius_px=max_px, bias=params.bias,
+                      strength=params.strength, combine=params.combine, interleaved=interleaved,
+                      mip_levels=mip_levels)
+    _assert_close(kernel, twin)
+
+
+def test_surfel_mip_chain_keeps_area_and_plane_depth():
+    """The chain's closed forms: a level's areas sum to a quarter of the level below's (every texel's area
+    per pixel is the mean of its children's), and a level of a constant depth holds that depth; shapes are
+    ceil(W / 2^m) x ceil(H / 2^m)."""
+    rng = np.random.default_rng(5)
+    area = rng.uniform(0.5, 2.0, (37, 23)).astype(np.float32)
+    area[rng.random(area.shape) < 0.2] = 0.0  # empty texels weigh nothing
+    depth = np.where(area > 0, np.float32(3.25), np.float32(0.0))
+    chain = twins.ibao_surfel_mip(depth, area, 5)
+    for m, (d, a) in enumerate(chain):
+        assert d.shape == (-(-37 // 2 ** m), -(-23 // 2 ** m))
+        np.testing.assert_allclose(a.astype(np.float64).sum() * 4.0 ** m, area.astype(np.float64).sum(), rtol=1e-5)
+        np.testing.assert_allclose(d[a > 0], 3.25, rtol=1e-6)  # sum(a d) / sum(a), rounded once per step
+        assert np.all(d[a == 0] == 0)
 
 
 @pytest.mark.parametrize("scene", list(SCENES))

@@ -383,15 +383,15 @@ def ibao_surfel_mip(surfel_depth, surfel_area, levels, record=None):
 
 def ibao(depth, camera: Camera, packed, pattern, *, radius, max_radius_px, bias, strength,
          emitter="solid", combine="sum", form_factor=None, interleaved=None, power=None, record=None,
-         filtered=True, mip_levels=0):
+         filtered=True, mip_levels=None):
     """Twin of the IBAO pass (section V): surfels, the kernel, the filter; (H, W) float32.
 
     ``pattern`` is the fixed pattern (``disk_pattern(N)``); with
     ``interleaved`` pixel (i, j) takes ``interleaved_patterns(N)[TILE_SLOTS[i % 4, j % 4]]``
     instead and the de-interleaving filter (:func:`ibao_deinterleave`)
     follows.  ``record`` receives the ``ibao`` kernel's fetches (not the
-    filter's).  ``form_factor``, ``interleaved`` and ``power`` default to the
-    library's defaults; ``filtered=False`` stops before the filter (the ``ibao``
+    filter's).  ``form_factor``, ``interleaved``, ``power`` and ``mip_levels`` default to the
+    library's defaults (``mip_levels``: 0 with an emitter other than "solid"); ``filtered=False`` stops before the filter (the ``ibao``
     kernel's own output).  ``mip_levels``: samples beyond ``max_radius_px`` read the
     surfel mip chain (:func:`ibao_surfel_mip`) at the level that keeps them within
     ``max_radius_px`` texels, and the region reaches ``max_radius_px 2^mip_levels``.
@@ -402,6 +402,7 @@ def ibao(depth, camera: Camera, packed, pattern, *, radius, max_radius_px, bias,
     form_factor = defaults.form_factor if form_factor is None else form_factor
     interleaved = defaults.pattern == "interleaved" if interleaved is None else interleaved
     power = defaults.power if power is None else power
+    mip_levels = (defaults.mip_levels if emitter == "solid" else 0) if mip_levels is None else mip_levels
 
     cam = Cam(camera)
     surfel_depth, surfel_area = ibao_surfels(depth, camera, packed)
@@ -418,6 +419,7 @@ def ibao(depth, camera: Camera, packed, pattern, *, radius, max_radius_px, bias,
         chain = ibao_surfel_mip(surfel_depth, surfel_area, mip_levels)
         cap = F(max_radius_px) * F(2.0 ** mip_levels)
         r_px = vmin(radius * cam.pixels_per_unit(d), cap)
+        reach_scale = r_px * r_px * (F(1) / (F(max_radius_px) * F(max_radius_px)))
         share = r_px * r_px / F(len(pattern))
         if form_factor == "bunnell":
             gain = F(BUNNELL_RECEIVER_GAIN)
@@ -438,11 +440,10 @@ def ibao(depth, camera: Camera, packed, pattern, *, radius, max_radius_px, bias,
             qxf, qyf = np.floor(u + r_px * ox), np.floor(v + r_px * oy)
             qx, qy = qxf.astype(np.int32), qyf.astype(np.int32)
             level = np.zeros((h, w), np.int32)
-            if mip_levels:
-                reach2 = r_px * r_px * (ox * ox + oy * oy)
-                for m in range(1, mip_levels + 1):
-                    bound = F(max_radius_px) * F(2 ** (m - 1))
-                    level = np.where(reach2 > bound * bound, m, level)
+            if mip_levels:  # m = ceil(log4 x), x = (rho / max_radius_px)^2, from x's exponent bits
+                x_reach = reach_scale * (ox * ox + oy * oy)
+                log2_ceil = ((x_reach.view(np.int32) - np.int32(1)) >> 23) - np.int32(126)
+                level = np.clip((log2_ceil + 1) >> 1, 0, mip_levels).astype(np.int32)
             lx, ly = qx >> level, qy >> level
             inside = (surf & (qx >= 0) & (qx < w) & (qy >= 0) & (qy < h)
                       & ((lx != (j >> level)) | (ly != (i >> level))))

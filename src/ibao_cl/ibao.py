@@ -32,8 +32,9 @@ MAX_POWER = _checks.POWER_RANGE[1]
 FILTER_DEPTH_TOLERANCE = 0.1
 GOLDEN_ANGLE = np.pi * (3.0 - np.sqrt(5.0))
 #: The defaults of :func:`ibao` (tuned on the quality suite's tuning scenes: README, "Defaults";
-#: docs/TUNING.md, "IBAO estimator study").  The paper's variant is :data:`PAPER_VARIANT`.
-MAX_RADIUS_PX = 128.0
+#: docs/TUNING.md, "IBAO estimator study" and "The surfel mip chain").  The paper's variant is
+#: :data:`PAPER_VARIANT`.
+MAX_RADIUS_PX = 4.0
 BIAS = 0.15
 STRENGTH = 0.7
 EMITTER = "solid"
@@ -41,9 +42,9 @@ COMBINE = "product"
 FORM_FACTOR = "disk"
 PATTERN = "interleaved"
 POWER = 1.5
-MIP_LEVELS = 0
+MIP_LEVELS = 7
 #: Levels the surfel mip chain may have (kernels/common.h, MAX_MIP_LEVELS: what a trace word can name).
-MAX_MIP_LEVELS = 5
+MAX_MIP_LEVELS = 7
 #: The paper's variant as this library had it before the tuned defaults: one fixed pattern, Bunnell's form
 #: factor, the paper's 32-pixel cap, no filter pass.
 PAPER_VARIANT = {"pattern": "fixed", "form_factor": "bunnell", "max_radius_px": 32.0, "bias": 0.05,
@@ -271,6 +272,11 @@ def enqueue_surfels(frame: DeviceFrame, params: IBAOParams, surfels, *, trace=No
     ``surfels`` holds the chain (:func:`surfel_buffer`); ``trace`` records ``ibao_surfels`` only.  It is
     built in the same program as the ``ibao`` kernel of ``params``.  ``events``: as :func:`enqueue_ibao`'s.
     """
+    needed = chain_texels(frame.shape, params.mip_levels) * 8
+    if surfels.size < needed:
+        raise ValueError(f"surfels holds {surfels.size} bytes; the surfels of a {frame.shape.width}x"
+                         f"{frame.shape.height} frame with {params.mip_levels} mip levels need {needed} "
+                         f"(allocate it with surfel_buffer)")
     rt = frame.runtime
     defines = frame.defines("ibao", **params.defines())
     trace_args = trace_switches(defines, trace, SURFELS_TRACE_STRIDE)
@@ -475,18 +481,22 @@ def ibao(
     form_factor: str = FORM_FACTOR,
     pattern: str = PATTERN,
     power: float = POWER,
+    mip_levels: int = MIP_LEVELS,
     device=None,
 ) -> np.ndarray:
     """Image-based ambient occlusion of a depth map (Sajko & Mihajlovic, section V).
 
     Samples a bounded 2-D region around each pixel and combines the form
     factors of the reconstructed surfels, with a sampling footprint that never
-    exceeds ``max_radius_px`` -- the paper's cache argument.  By default each
-    pixel of a 4x4 tile uses one of 8 interleaved patterns and a depth-aware
-    pass (5 taps along rows, then columns) averages them: no ghost copies of
-    edges.  ``pattern="fixed", form_factor="bunnell", max_radius_px=32,
-    bias=0.05, strength=1, power=1`` is the paper's variant as this library
-    had it before (one fixed pattern, Bunnell's form factor, no filter pass).
+    exceeds ``max_radius_px`` texels -- the paper's cache argument.  Samples
+    farther out read a surfel mip chain (``mip_levels``), whose coarser texels
+    keep each level's footprint within that bound while the region covers the
+    whole radius.  By default each pixel of a 4x4 tile uses one of 8
+    interleaved patterns and a depth-aware pass (5 taps along rows, then
+    columns) averages them: no ghost copies of edges.  ``pattern="fixed",
+    form_factor="bunnell", max_radius_px=32, bias=0.05, strength=1, power=1,
+    mip_levels=0`` is the paper's variant as this library had it before (one
+    fixed pattern, Bunnell's form factor, no filter pass, no mip chain).
 
     Parameters
     ----------
@@ -508,10 +518,14 @@ def ibao(
     samples : int
         Samples per pixel N, 1 to 256 (section VI, Fig. 5).
     max_radius_px : float
-        Upper bound of the sampling region's radius in pixels (section V:
-        "depth-dependent but with an easily set upper bound"); at most 1e4.
-        The default 128 is the smallest that matched the uncapped region on
-        the quality suite's tuning scenes (320 x 180); the paper's was 32.
+        Upper bound of the sampling footprint's radius, in texels of the
+        level each sample reads (section V: "depth-dependent but with an
+        easily set upper bound"); at most 1e4.  With ``mip_levels=0`` it
+        bounds the region itself (the paper's 32 pixels); with the mip
+        chain the region reaches ``max_radius_px * 2**mip_levels`` pixels.
+        The defaults, 4 with 7 levels (regions up to 512 pixels), were the
+        best of caps 2 to 32 and 3 to 7 levels on the quality suite's tuning
+        scenes (docs/TUNING.md, "The surfel mip chain").
     bias : float
         Cosine (unitless) subtracted in the receiver term
         ``sat(g (n_p . v - bias))`` (g = 1 / (1 - bias) with the disk form
@@ -553,6 +567,15 @@ def ibao(
         Final contrast exponent, ``A' = A ** power``, a whole number of
         eighths in (0, 8] (computed with square roots, bit for bit with the
         tests' NumPy twin); applied before the filter.
+    mip_levels : int
+        Levels of the surfel mip chain, 0 to 7 (0: the paper's hard cap).
+        Level m holds the area-weighted mean depth and the mean area of
+        2^m x 2^m surfels; a sample farther than ``max_radius_px`` from the
+        pixel reads the level that keeps it within ``max_radius_px`` of that
+        level's texels, so the region grows to ``max_radius_px * 2**mip_levels``
+        pixels (the whole radius R nearer the camera) while each level's
+        footprint keeps the cap (kernels/ibao.cl, "The surfel mip chain").
+        Needs ``emitter="solid"``.
     device : str, pyopencl.Device or Runtime, optional
         OpenCL device by name substring (``$IBAO_CL_DEVICE``; default: a GPU,
         else PoCL's CPU device).
@@ -572,6 +595,6 @@ def ibao(
     params = IBAOParams.check(
         radius=radius, samples=samples, max_radius_px=max_radius_px, bias=bias,
         strength=strength, emitter=emitter, combine=combine, form_factor=form_factor, pattern=pattern,
-        power=power,
+        power=power, mip_levels=mip_levels,
     )
     return run(enqueue_ibao_method, params, depth, camera, normals, device=device, tag="ibao")

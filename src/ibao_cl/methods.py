@@ -25,6 +25,7 @@ from typing import Any, Callable
 import numpy as np
 
 from .bilateral import Filtered, bilateral_trace_stride, enqueue_bilateral, method_filter
+from . import _checks
 from .errors import InputError, InputTypeError
 from .frame import RECONSTRUCT_TRACE_STRIDE, DeviceFrame, enqueue_normals
 from .gtao import GTAOParams, enqueue_gtao, enqueue_gtao_method, gtao, gtao_trace_stride
@@ -87,6 +88,16 @@ class Method:
     #: division and a square root count half a pair each): the arithmetic that bounds it on CPUs,
     #: which the bench compares with the device's div+sqrt ceiling.
     div_sqrt_per_sample: float = 1.0
+    #: ``passes(params)``: the kernels of the registry that a call with checked ``params`` runs, one per event
+    #: of ``enqueue``, in order, each with the keywords that pick its launch (IBAO's ``mip_level``); None:
+    #: one pass per kernel of ``kernels``.
+    passes: Callable[[Any], list] | None = None
+
+    def passes_of(self, keywords: dict) -> list[tuple[str, dict]]:
+        """``(kernel, extra keywords)`` of every pass a call with ``keywords`` runs, in order."""
+        if self.passes is None:
+            return [(k, {}) for k in self.kernels]
+        return self.passes(self.params(keywords))
 
     def params(self, keywords: dict):
         """The checked parameters of ``keywords`` (the method's fixed ones may not be given)."""
@@ -207,16 +218,19 @@ def register_filtered(name: str, label: str, function: Callable[..., np.ndarray]
         return params_class.check(**pick(keywords, pass_keywords, ignored=FILTER_KERNEL_KEYWORDS))
 
     every = pass_keywords + FILTER_KEYWORDS
+    def passes(params: Filtered) -> list:
+        return [(raw_name, {})] + ([("bilateral", {})] if params.blur is not None else [])
+
     register(
         Method(raw_name, f"{label} raw", function, (raw_name,), raw_name, check, enqueue_method,
                tuple(k for k in every if k != "blur"), fixed={"blur": False},
-               div_sqrt_per_sample=div_sqrt_per_sample),
+               div_sqrt_per_sample=div_sqrt_per_sample, passes=passes),
         Kernel(raw_name, (4, 4, 4), check_pass, trace_stride,
                lambda frame, p, state, out, trace, wait_for: enqueue_pass(frame, p, out, trace=trace,
                                                                           wait_for=wait_for)),
     )
     register(Method(name, f"{label} + bilateral", function, (raw_name, "bilateral"), raw_name, check,
-                    enqueue_method, every, div_sqrt_per_sample=div_sqrt_per_sample))
+                    enqueue_method, every, div_sqrt_per_sample=div_sqrt_per_sample, passes=passes))
 
 
 # SSAO (paper section IV), the paper's traditional baseline.
@@ -256,26 +270,47 @@ def _surfels_ready(frame: DeviceFrame, params, ao):
     return surfels, [enqueue_surfels(frame, params, surfels)]
 
 
-def _level_zero_ready(frame: DeviceFrame, params, ao):
-    """The chain buffer with level 0 filled: the input of the first mip pass."""
-    surfels = surfel_buffer(frame, params, "kernel:ibao-mip:surfels")
-    return surfels, [enqueue_surfels(frame, replace(params, mip_levels=0), surfels)]
+@dataclass(frozen=True)
+class MipPass:
+    """One pass of the surfel mip chain: level ``level`` of the chain of ``params``."""
+
+    params: IBAOParams
+    level: int
 
 
-def _ibao_mip_params(keywords: dict) -> IBAOParams:
+def _ibao_mip_params(keywords: dict) -> MipPass:
+    """IBAO's keywords and ``mip_level`` (default 1): the level the pass builds."""
+    keywords = dict(keywords)
+    level = keywords.pop("mip_level", 1)
     params = _ibao_params(keywords)
     if not params.mip_levels:
         raise InputError("kernel 'ibao-mip' builds the surfel mip chain: it needs mip_levels >= 1")
-    return params
+    level = _checks.integer("mip_level", level, 1, params.mip_levels)
+    return MipPass(params, level)
 
 
-def _first_mip_level(frame: DeviceFrame, params, chain, out, trace, wait_for):
-    """Level 1 of the surfel chain from level 0, copied into the top-left ``ceil(H/2) x ceil(W/2)`` of ``out``."""
-    built = enqueue_surfel_mip(frame, params, chain, 1, trace=trace, wait_for=wait_for)
-    level = mip_shapes(frame.shape, 1)[1]
-    return frame.runtime.copy_rows(chain, out, rows=level.height, row_bytes=level.width * 8,
-                                   src_offset=int(mip_layout(frame.shape, 1)[2]) * 8, src_pitch=level.pitch * 8,
-                                   dst_pitch=frame.shape.pitch * 8, wait_for=[built])
+def _levels_below_ready(frame: DeviceFrame, p: MipPass, ao):
+    """The chain buffer with the levels below ``p.level`` filled: the pass's input."""
+    surfels = surfel_buffer(frame, p.params, "kernel:ibao-mip:surfels")
+    return surfels, [enqueue_surfels(frame, replace(p.params, mip_levels=p.level - 1), surfels)]
+
+
+def _ibao_passes(params: IBAOParams) -> list:
+    levels = [("ibao-mip", {"mip_level": m}) for m in range(1, params.mip_levels + 1)]
+    deinterleave = [(f"ibao-deinterleave-{axis}", {}) for axis in DEINTERLEAVE_AXES] if params.filtered else []
+    return [("ibao-surfels", {}), *levels, ("ibao", {}), *deinterleave]
+
+
+def _mip_level(frame: DeviceFrame, p: MipPass, chain, out, trace, wait_for):
+    """Level ``p.level`` of the surfel chain from the level below, copied into the top-left ``ceil(H/2^m) x
+    ceil(W/2^m)`` of ``out`` (the rest of ``out`` zeros)."""
+    built = enqueue_surfel_mip(frame, p.params, chain, p.level, trace=trace, wait_for=wait_for)
+    level = mip_shapes(frame.shape, p.level)[p.level]
+    rt = frame.runtime
+    cleared = rt.fill_zeros(out, wait_for=[built])
+    return rt.copy_rows(chain, out, rows=level.height, row_bytes=level.width * 8,
+                        src_offset=int(mip_layout(frame.shape, p.level)[2 * p.level]) * 8,
+                        src_pitch=level.pitch * 8, dst_pitch=frame.shape.pitch * 8, wait_for=[cleared])
 
 
 def _ibao_kernel(tile: bool) -> Kernel:
@@ -314,16 +349,15 @@ def _deinterleave_kernel(axis: str) -> Kernel:
 # With the interleaved pattern (the default) ibao() runs the two de-interleaving passes after the sampling pass.
 register(
     Method("ibao", "IBAO", ibao,
-           ("ibao-surfels", "ibao", *(f"ibao-deinterleave-{axis}" for axis in DEINTERLEAVE_AXES)), "ibao",
-           _ibao_params, enqueue_ibao_method, IBAO_KEYWORDS, div_sqrt_per_sample=1.0),
+           ("ibao-surfels", "ibao-mip", "ibao", *(f"ibao-deinterleave-{axis}" for axis in DEINTERLEAVE_AXES)),
+           "ibao", _ibao_params, enqueue_ibao_method, IBAO_KEYWORDS, div_sqrt_per_sample=1.0, passes=_ibao_passes),
     Kernel("ibao-surfels", (4, 4, 4), _ibao_params, lambda frame, p: SURFELS_TRACE_STRIDE,
-           lambda frame, p, state, out, trace, wait_for: enqueue_surfels(frame, p, out, trace=trace,
-                                                                                wait_for=wait_for),
+           lambda frame, p, state, out, trace, wait_for: enqueue_surfels(  # level 0 alone: out holds one level
+               frame, replace(p, mip_levels=0), out, trace=trace, wait_for=wait_for),
            output_dtype=np.dtype([("depth", "<f4"), ("area", "<f4")])),
-    # The chain's first level (level 0 -> 1): three quarters of the mip passes' work; levels 2.. repeat it
-    # on a quarter of the texels each.
-    Kernel("ibao-mip", SURFEL_TEXEL_BYTES, _ibao_mip_params, lambda frame, p: MIP_TRACE_STRIDE, _first_mip_level,
-           prepare=_level_zero_ready, output_dtype=np.dtype([("depth", "<f4"), ("area", "<f4")])),
+    # One level of the surfel mip chain (``mip_level``, default 1: from level 0, three quarters of the chain's work).
+    Kernel("ibao-mip", SURFEL_TEXEL_BYTES, _ibao_mip_params, lambda frame, p: MIP_TRACE_STRIDE, _mip_level,
+           prepare=_levels_below_ready, output_dtype=np.dtype([("depth", "<f4"), ("area", "<f4")])),
     _ibao_kernel(False),
     _ibao_kernel(True),
     *(_deinterleave_kernel(axis) for axis in DEINTERLEAVE_AXES),

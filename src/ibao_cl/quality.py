@@ -137,8 +137,9 @@ def pareto_front(points: list[dict], cost: str, error: str) -> set[tuple[str, in
     return front
 
 
-def plot_pareto(ax, points: list[dict], cost: str, error: str, *, xlabel: str) -> None:
-    """RMSE against time, one line per method through its sample counts; the Pareto front ringed."""
+def plot_pareto(ax, points: list[dict], cost: str, error: str, *, xlabel: str, what: str = "time") -> None:
+    """RMSE against a cost (time, or ``what`` else), one line per method through its sample counts; the
+    Pareto front ringed."""
     front = pareto_front(points, cost, error)
     for name in dict.fromkeys(p["method"] for p in points):
         rows = sorted((p for p in points if p["method"] == name and p.get(error) is not None), key=lambda p: p[cost])
@@ -154,7 +155,7 @@ def plot_pareto(ax, points: list[dict], cost: str, error: str, *, xlabel: str) -
     ax.set_xscale("log")
     ax.set_xlabel(xlabel)
     ax.set_ylabel("RMSE against the ray-traced reference")
-    ax.set_title("quality against time (ringed: the Pareto front; labels: samples)")
+    ax.set_title(f"quality against {what} (ringed: the Pareto front; labels: samples)")
 
 
 def contact_sheet(evaluation: Evaluation, path: str | os.PathLike, *, samples: int | None = None,

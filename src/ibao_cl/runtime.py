@@ -433,6 +433,11 @@ class Runtime:
         cl.enqueue_copy(self.queue, out, buffer, wait_for=wait_for, is_blocking=True)
         return out
 
+    def fill_zeros(self, buffer, wait_for=None):
+        """Enqueue zeroing every byte of ``buffer``; the event."""
+        cl = _cl()
+        return cl.enqueue_fill_buffer(self.queue, buffer, np.uint8(0), 0, buffer.size, wait_for=wait_for)
+
     def copy_rows(self, src, dst, *, rows: int, row_bytes: int, src_offset: int, src_pitch: int, dst_pitch: int,
                   wait_for=None):
         """Enqueue a copy of ``rows`` rows of ``row_bytes`` from ``src`` (starting ``src_offset`` bytes in,

@@ -624,8 +624,8 @@ def _decode_kernel(slots, stride, unused, out):
             row.item = i // stride
             row.fetch = i % stride
             row.x = word & 0x7FFF
-            row.y = (word >> 15) & 0x3FFF
-            row.buffer = word >> 29
+            row.y = (word >> 15) & 0x1FFF
+            row.buffer = word >> 28
             k += 1
 
 

@@ -43,8 +43,8 @@ GOB_ROWS = 8
 GOB_BYTES = GOB_WIDTH_BYTES * GOB_ROWS
 
 #: Buffers a trace names (kernels/common.h, BUF_*): 0 depth (IBAO: its surfels), 1 normals, 2 AO, then
-#: levels 1..5 of IBAO's surfel mip chain, level m a texture of ceil(W / 2^m) x ceil(H / 2^m) texels.
-BUFFER_NAMES = ("depth", "normals", "ao", "mip1", "mip2", "mip3", "mip4", "mip5")
+#: levels 1..7 of IBAO's surfel mip chain, level m a texture of ceil(W / 2^m) x ceil(H / 2^m) texels.
+BUFFER_NAMES = ("depth", "normals", "ao", *(f"mip{m}" for m in range(1, 8)))
 FIRST_MIP_BUFFER = 3
 DEFAULT_TEXEL_BYTES = (4, 4, 4)
 

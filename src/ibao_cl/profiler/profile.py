@@ -85,6 +85,35 @@ def profile(method: str, depth, camera, *, preset="hd3870", local_size=(8, 8), n
     return Profile(method, run.trace, report, run.output)
 
 
+def method_traffic(method: str, depth, camera, *, radius: float = 1.0, samples: int = 16, preset="hd3870",
+                   normals=None, local_size=(8, 8), device=None) -> dict:
+    """Modelled memory traffic of every pass a call of ``method`` runs, at the method's defaults.
+
+    ``method`` is a method of the registry (``"ssao"``: SSAO's pass and its
+    bilateral filter; ``"ibao"``: the surfels, each level of the surfel mip
+    chain, the sampling pass and the de-interleaving passes).  Each pass is
+    traced and replayed cold through ``preset`` on its own, as :func:`profile`
+    does; the method's DRAM bytes per pixel are their sum.
+
+    Returns a dict: ``method``, ``preset``, ``samples``, ``radius``,
+    ``dram_bytes_per_pixel`` (the sum) and ``passes``, one dict per pass
+    (``kernel``, its extra keywords, ``dram_bytes_per_pixel``, ``lines_per_request``,
+    ``l1_hit_rate``).
+    """
+    passes = []
+    for kernel, extra in registry.method(method).passes_of({"radius": radius, "samples": samples}):
+        overall = profile(kernel, depth, camera, preset=preset, normals=normals, local_size=local_size, depth_bins=1,
+                          reuse=False, device=device, radius=radius, samples=samples, **extra).report["overall"]
+        passes.append({"kernel": kernel, **extra, **{k: overall[k] for k in TRAFFIC_FIGURES}})
+    name = preset if isinstance(preset, str) else preset.name
+    return {"method": method, "preset": name, "samples": samples, "radius": radius,
+            "dram_bytes_per_pixel": float(sum(p["dram_bytes_per_pixel"] for p in passes)), "passes": passes}
+
+
+#: What :func:`method_traffic` keeps of each pass's report.
+TRAFFIC_FIGURES = ("dram_bytes_per_pixel", "lines_per_request", "l1_hit_rate")
+
+
 @dataclass
 class PathProfile:
     """Per-frame measured time and simulated misses of one method along a fly-through."""

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import methods
+from ..errors import InputError
 from ..frame import upload_frame
 from ..tracing import TraceBuffer
 from . import compiled
@@ -27,6 +28,8 @@ from . import compiled
 #: dtype of a fetch trace: one row per fetch, sorted by (item, fetch).
 TRACE_DTYPE = np.dtype([("item", "<i4"), ("fetch", "<i4"), ("x", "<i4"), ("y", "<i4"), ("buffer", "u1")])
 UNUSED = np.uint32(0xFFFFFFFF)
+#: The largest traced image: a trace word holds a column in 15 bits and a row in 13 (kernels/common.h, TEXEL_WORD).
+MAX_TRACED_WIDTH, MAX_TRACED_HEIGHT = 2**15 - 1, 2**13 - 1
 
 
 @dataclass
@@ -57,8 +60,8 @@ def decode_trace(slots: np.ndarray, stride: int) -> np.ndarray:
     out = np.empty(item.size, dtype=TRACE_DTYPE)
     out["item"], out["fetch"] = item, fetch
     out["x"] = words & np.uint32(0x7FFF)
-    out["y"] = (words >> np.uint32(15)) & np.uint32(0x3FFF)
-    out["buffer"] = words >> np.uint32(29)
+    out["y"] = (words >> np.uint32(15)) & np.uint32(0x1FFF)
+    out["buffer"] = words >> np.uint32(28)
     return out
 
 
@@ -92,6 +95,10 @@ def trace_kernel(kernel: str, depth, camera, *, normals=None, ao=None, local_siz
         functions take them.
     """
     spec = methods.kernel(kernel)
+    height, width = (tuple(np.shape(depth)) + (0, 0))[:2]
+    if width > MAX_TRACED_WIDTH or height > MAX_TRACED_HEIGHT:
+        raise InputError(f"depth is {width}x{height}; a traced image is at most {MAX_TRACED_WIDTH}x"
+                         f"{MAX_TRACED_HEIGHT} pixels (the trace word's 15 column and 13 row bits, kernels/common.h)")
     normals = None if spec.reconstructs_normals else normals
     frame = upload_frame(depth, camera, normals, device=device, lanes=1, local_size=tuple(local_size), tag="trace")
     rt = frame.runtime
