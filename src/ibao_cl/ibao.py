@@ -35,13 +35,13 @@ GOLDEN_ANGLE = np.pi * (3.0 - np.sqrt(5.0))
 #: docs/TUNING.md, "IBAO estimator study" and "The surfel mip chain").  The paper's variant is
 #: :data:`PAPER_VARIANT`.
 MAX_RADIUS_PX = 4.0
-BIAS = 0.15
-STRENGTH = 0.7
+BIAS = 0.1
+STRENGTH = 0.6
 EMITTER = "solid"
 COMBINE = "product"
 FORM_FACTOR = "disk"
 PATTERN = "interleaved"
-POWER = 1.5
+POWER = 1.75
 MIP_LEVELS = 7
 #: Levels the surfel mip chain may have (kernels/common.h, MAX_MIP_LEVELS: what a trace word can name).
 MAX_MIP_LEVELS = 7
@@ -535,8 +535,8 @@ def ibao(
         bias of 1 or more lets nothing occlude).
     strength : float
         Multiplier of the combined occlusion (see ``combine``); 0 to 1e6.
-        The defaults' strength 0.7 and ``power`` 1.5 were tuned together
-        (docs/TUNING.md, "IBAO estimator study").
+        The defaults' ``bias`` 0.1, strength 0.6 and ``power`` 1.75 were tuned
+        together with the mip chain (docs/TUNING.md, "The surfel mip chain").
     emitter : {"solid", "front", "both"}
         The surfel's orientation term E: ``"front"`` is Bunnell's clamped
         cosine of its visible face, ``sat(-n_q . v)``; ``"both"`` lets either

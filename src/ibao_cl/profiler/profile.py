@@ -86,14 +86,17 @@ def profile(method: str, depth, camera, *, preset="hd3870", local_size=(8, 8), n
 
 
 def method_traffic(method: str, depth, camera, *, radius: float = 1.0, samples: int = 16, preset="hd3870",
-                   normals=None, local_size=(8, 8), device=None) -> dict:
-    """Modelled memory traffic of every pass a call of ``method`` runs, at the method's defaults.
+                   normals=None, local_size=(8, 8), device=None, **keywords) -> dict:
+    """Modelled memory traffic of every pass a call of ``method`` runs.
 
     ``method`` is a method of the registry (``"ssao"``: SSAO's pass and its
     bilateral filter; ``"ibao"``: the surfels, each level of the surfel mip
     chain, the sampling pass and the de-interleaving passes).  Each pass is
     traced and replayed cold through ``preset`` on its own, as :func:`profile`
-    does; the method's DRAM bytes per pixel are their sum.
+    does; the method's DRAM bytes per pixel are their sum.  ``keywords`` go to
+    every pass, so they must be ones each pass takes: IBAO's own (every IBAO
+    pass takes them all); for the filtered methods, none beyond ``radius`` and
+    ``samples`` (the defaults).
 
     Returns a dict: ``method``, ``preset``, ``samples``, ``radius``,
     ``dram_bytes_per_pixel`` (the sum) and ``passes``, one dict per pass
@@ -101,9 +104,10 @@ def method_traffic(method: str, depth, camera, *, radius: float = 1.0, samples: 
     ``l1_hit_rate``).
     """
     passes = []
-    for kernel, extra in registry.method(method).passes_of({"radius": radius, "samples": samples}):
+    keywords = {"radius": radius, "samples": samples, **keywords}
+    for kernel, extra in registry.method(method).passes_of(keywords):
         overall = profile(kernel, depth, camera, preset=preset, normals=normals, local_size=local_size, depth_bins=1,
-                          reuse=False, device=device, radius=radius, samples=samples, **extra).report["overall"]
+                          reuse=False, device=device, **keywords, **extra).report["overall"]
         passes.append({"kernel": kernel, **extra, **{k: overall[k] for k in TRAFFIC_FIGURES}})
     name = preset if isinstance(preset, str) else preset.name
     return {"method": method, "preset": name, "samples": samples, "radius": radius,
