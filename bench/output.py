@@ -47,7 +47,8 @@ def legend(report: dict) -> list[str]:
         "  simulated    the profiler's L1 misses and DRAM bytes per frame along the path on a GPU cache model, "
         "and their swings (--profile)",
         "  traffic      the profiler's DRAM bytes per pixel of every pass of the method (each traced and replayed "
-        "cold on the model, summed) on the quality view (--profile): bench.png's quality-against-traffic chart",
+        "cold on the model, summed) on the timed view and size (--profile): bench.png's quality-against-traffic "
+        "chart",
     ] if report.get("simulated_path") else [])
 
 

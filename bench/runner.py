@@ -262,12 +262,13 @@ TRAFFIC_PRESET = "hd3870"
 
 def _modelled_traffic(suite: Suite, scene, results: list, device) -> dict:
     """Every (method, samples) point's modelled DRAM bytes per pixel, all its passes summed
-    (:func:`ibao_cl.profiler.method_traffic`), on the view and at the size of the quality figures; each
-    result row gets ``dram_bytes_per_pixel`` and ``traffic_pareto`` (the front of RMSE against it)."""
+    (:func:`ibao_cl.profiler.method_traffic`), on the timed view at the timed size (at 320x180 the HD 3870's
+    L2 holds every method's frame, and each pass costs its compulsory reads only); each result row gets
+    ``dram_bytes_per_pixel`` and ``traffic_pareto`` (the front of RMSE against it)."""
     from ibao_cl.gbuffer import render_gbuffer
     from ibao_cl.profiler import method_traffic
 
-    camera = scene.camera(*suite.quality_size)
+    camera = scene.camera(*suite.size)
     gb = render_gbuffer(scene.mesh, camera, scene.pose)
     passes = {}
     for r in results:
@@ -278,7 +279,7 @@ def _modelled_traffic(suite: Suite, scene, results: list, device) -> dict:
     front = pareto_front(results, "dram_bytes_per_pixel", "rmse")
     for r in results:
         r["traffic_pareto"] = (r["method"], r["samples"]) in front
-    return {"preset": TRAFFIC_PRESET, "size": list(suite.quality_size), "passes": passes}
+    return {"preset": TRAFFIC_PRESET, "size": list(suite.size), "passes": passes}
 
 
 def _simulated_path(suite: Suite, scene, device) -> dict:

@@ -16,17 +16,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-import quality_suite as qs  # noqa: E402
-
-from ibao_cl import methods, scenes  # noqa: E402
-from ibao_cl.gbuffer import render_gbuffer  # noqa: E402
-from ibao_cl.ibao import PAPER_VARIANT  # noqa: E402
-from ibao_cl.profiler import method_traffic, profile  # noqa: E402
+from ibao_cl import methods, scenes
+from ibao_cl.bench import quality_suite as qs
+from ibao_cl.gbuffer import render_gbuffer
+from ibao_cl.ibao import PAPER_VARIANT
+from ibao_cl.profiler import method_traffic, profile
 
 #: What is compared: (label, method, keywords).
 ROWS = (("ssao + bilateral", "ssao", {}), ("hbao + bilateral", "hbao", {}), ("gtao + bilateral", "gtao", {}),

@@ -47,7 +47,7 @@ def test_bench_profile_charts_quality_against_traffic(tmp_path):
     assert cli.main(["bench", "--quick", "--size", "40x24", "--samples", "4", "--methods", "ssao,ibao",
                      "--repeats", "1", "--profile", "--out", str(out)]) == 0
     report = json.loads((out / "bench.json").read_text())
-    assert report["traffic"]["preset"] == "hd3870" and report["traffic"]["size"] == report["parameters"]["quality_size"]
+    assert report["traffic"]["preset"] == "hd3870" and report["traffic"]["size"] == report["parameters"]["size"]
     for r in report["results"]:
         assert r["dram_bytes_per_pixel"] > 0 and isinstance(r["traffic_pareto"], bool)
         passes = report["traffic"]["passes"][f"{r['method']}/{r['samples']}"]

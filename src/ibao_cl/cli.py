@@ -828,7 +828,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--samples", type=_int_list, default=None, help="sample counts (default 4,8,16,32,64)")
     p.add_argument("--methods", default=None, help=f"comma-separated, of {', '.join(METHODS)} (default: all)")
     p.add_argument("--repeats", type=_count, default=None, help="timed rounds (default 10; 5 with --quick)")
-    p.add_argument("--profile", action="store_true", help="also simulate the path's cache misses (HD 3870 model)")
+    p.add_argument("--profile", action="store_true",
+                   help="also simulate the path's cache misses and every point's memory traffic, all passes "
+                        "summed, for a chart of quality against traffic (HD 3870 model; minutes at 1280x720)")
     p.add_argument("--out", default="bench-out",
                    help="folder for bench.json and bench.png (default bench-out; removed on failure if this made it)")
     _add_device_option(p)
