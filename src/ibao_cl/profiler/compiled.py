@@ -725,22 +725,33 @@ def unique_lines_per_group(req_group: np.ndarray, req_lines: np.ndarray, acc_lin
     return _group_lines(req_group, req_lines, acc_line, int(n_groups), width)
 
 
-def _footprints_kernel(trace, labels, n_labels):
+def _footprints_kernel(trace, labels, n_labels, levels, first_mip):
     area = np.zeros(n_labels, np.float64)
     items = np.zeros(n_labels, np.int64)
+    x0, x1 = np.zeros(levels, np.int64), np.zeros(levels, np.int64)
+    y0, y1 = np.zeros(levels, np.int64), np.zeros(levels, np.int64)
+    seen = np.zeros(levels, np.bool_)
     n = trace.size
     i = 0
     while i < n:
         item = trace[i].item
-        x0 = x1 = np.int64(trace[i].x)
-        y0 = y1 = np.int64(trace[i].y)
-        i += 1
+        seen[:] = False
         while i < n and trace[i].item == item:
+            b = np.int64(trace[i].buffer)
+            level = b - first_mip + 1 if b >= first_mip else 0
             x, y = np.int64(trace[i].x), np.int64(trace[i].y)
-            x0, x1, y0, y1 = min(x0, x), max(x1, x), min(y0, y), max(y1, y)
+            if seen[level]:
+                x0[level], x1[level] = min(x0[level], x), max(x1[level], x)
+                y0[level], y1[level] = min(y0[level], y), max(y1[level], y)
+            else:
+                seen[level] = True
+                x0[level] = x1[level] = x
+                y0[level] = y1[level] = y
             i += 1
         label = labels[item]
-        area[label] += np.float64((x1 - x0 + 1) * (y1 - y0 + 1))
+        for level in range(levels):  # ascending, as report._footprints adds them
+            if seen[level]:
+                area[label] += np.float64((x1[level] - x0[level] + 1) * (y1[level] - y0[level] + 1))
         items[label] += 1
     return area, items
 
@@ -750,5 +761,8 @@ _register("_footprints", _footprints_kernel)
 
 def footprints(trace: np.ndarray, labels: np.ndarray, n_labels: int) -> tuple[np.ndarray, np.ndarray]:
     """``report._footprints``'s (area, items) in one pass over the trace's runs of equal items."""
+    from .layout import BUFFER_NAMES, FIRST_MIP_BUFFER
+
     _load()
-    return _footprints(trace, np.ascontiguousarray(labels, dtype=np.int64), int(n_labels))
+    return _footprints(trace, np.ascontiguousarray(labels, dtype=np.int64), int(n_labels), len(BUFFER_NAMES),
+                       FIRST_MIP_BUFFER)

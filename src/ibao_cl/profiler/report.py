@@ -17,7 +17,7 @@ from .._checks import as_image
 from ..errors import InputError
 from . import compiled
 from .issue import Replay, check_trace, integer_fields, issue_order, make_geometry, replay_checked
-from .layout import DEFAULT_TEXEL_BYTES
+from .layout import BUFFER_NAMES, DEFAULT_TEXEL_BYTES, FIRST_MIP_BUFFER
 from .presets import preset as lookup_preset
 from .reuse import COLD, miss_ratio_curve, reuse_histogram, stack_distances
 
@@ -28,7 +28,8 @@ ATTRIBUTION = (
     "size; DRAM bytes = missed L2 units x their size, an L2 unit shared by several missed L1 units split equally "
     "among them. A request counts in a bin by the fraction of its lanes there (lines and sectors per request are "
     "means weighted so); a work-group's unique L1 lines count in a bin by the fraction of its fetches there. "
-    "footprint_texels is the mean, over pixels with fetches, of the bounding-box area of the pixel's fetches."
+    "footprint_texels is the mean, over pixels with fetches, of the bounding-box area of the pixel's fetches, "
+    "summed over the texture levels they read (IBAO's surfel mip levels, each in its own texels)."
 )
 
 BIN_KEYS = (
@@ -185,19 +186,26 @@ def _unique_lines_per_group(rp: Replay, n_groups: int) -> np.ndarray:
 
 
 def _footprints(arr: np.ndarray, labels: np.ndarray, n_labels: int) -> tuple[np.ndarray, np.ndarray]:
-    """Per label: summed bounding-box area (texels) of each item's fetches, and items with fetches."""
+    """Per label: summed bounding-box area (texels) of each item's fetches, and items with fetches.
+
+    An item's area is the sum, over the texture levels it reads (0: depth, normals and AO; m: IBAO's mip
+    level m, in its own texels), of the bounding box of its fetches on that level, levels in ascending order.
+    """
     if arr.size == 0:
         return np.zeros(n_labels), np.zeros(n_labels, dtype=np.int64)
     if compiled.enabled() and integer_fields(arr):
         return compiled.footprints(arr, labels, n_labels)
     item = arr["item"]
-    starts = np.flatnonzero(np.r_[True, item[1:] != item[:-1]])
-    x, y = arr["x"], arr["y"]
+    item_starts = np.flatnonzero(np.r_[True, item[1:] != item[:-1]])
+    level = np.maximum(arr["buffer"].astype(np.int64) - (FIRST_MIP_BUFFER - 1), 0)
+    order = np.argsort(item.astype(np.int64) * len(BUFFER_NAMES) + level, kind="stable")
+    group = item.astype(np.int64)[order] * len(BUFFER_NAMES) + level[order]
+    starts = np.flatnonzero(np.r_[True, group[1:] != group[:-1]])
+    x, y = arr["x"][order], arr["y"][order]
     width = np.maximum.reduceat(x, starts).astype(np.int64) - np.minimum.reduceat(x, starts) + 1
     height = np.maximum.reduceat(y, starts).astype(np.int64) - np.minimum.reduceat(y, starts) + 1
-    label = labels[item[starts]]
-    area = np.bincount(label, weights=(width * height).astype(np.float64), minlength=n_labels)
-    return area, np.bincount(label, minlength=n_labels)
+    area = np.bincount(labels[item[order][starts]], weights=(width * height).astype(np.float64), minlength=n_labels)
+    return area, np.bincount(labels[item[item_starts]], minlength=n_labels)
 
 
 def _ratio(num, den):
