@@ -55,27 +55,31 @@ def test_kernel_machine_code_is_vectorised(cache, kernel):
         assert not calls, f"{library}: builtins compiled as out-of-line calls: {sorted(set(calls))[:5]}"
 
 
-def _host_has_avx512() -> bool:
+def _host_flags() -> set:
     try:
         with open("/proc/cpuinfo", encoding="ascii", errors="replace") as info:
-            return any(line.startswith("flags") and " avx512f" in line for line in info)
+            return next((set(line.split(":", 1)[1].split()) for line in info if line.startswith("flags")), set())
     except OSError:
-        return False
+        return set()
 
 
-#: Kernels whose sampling loops gather per lane, and the vgather forms their 16-lane builds use (common.h).
+#: Kernels whose sampling loops gather per lane, and the vgather forms their builds use (common.h).
 GATHERING = {"ssao": ("vgatherdps",), "ibao": ("vgatherdpd",), "hbao": ("vgatherdps",), "gtao": ("vgatherdps",),
              "vbao": ("vgatherdps",)}
+#: The lane counts whose builds gather in hardware: 16 on AVX-512 hosts, 8 and 16 on AVX2 hosts.
+HARDWARE_GATHER_LANES = (16,) if "avx512f" in _host_flags() else (8, 16) if "avx2" in _host_flags() else ()
 
 
-@pytest.mark.skipif(not _host_has_avx512(), reason="hardware gathers are built on AVX-512 hosts only")
+@pytest.mark.skipif(not HARDWARE_GATHER_LANES, reason="hardware gathers are built on AVX-512 and AVX2 hosts only")
 @pytest.mark.parametrize("kernel", sorted(GATHERING))
-def test_sixteen_lane_builds_gather_in_hardware(cache, kernel):
-    """On AVX-512, common.h's GATHER_* are vgather instructions, not per-lane extracts, loads and inserts."""
+def test_vector_builds_gather_in_hardware(cache, kernel):
+    """On AVX-512 (16 lanes) and AVX2 (8 and 16 lanes), common.h's GATHER_* are vgather instructions, not
+    per-lane extracts, loads and inserts."""
     import ibao_cl
 
-    if ibao_cl.get_runtime("pocl").kernel_lanes(kernel) != 16:
-        pytest.skip(f"{kernel} does not run 16 lanes on this device")
+    lanes = ibao_cl.get_runtime("pocl").kernel_lanes(kernel)
+    if lanes not in HARDWARE_GATHER_LANES:
+        pytest.skip(f"{kernel} runs {lanes} lanes on this device, which gather lane by lane")
     for library in cache.rglob(f"{kernel}.so"):
         code = subprocess.run(["objdump", "-d", "--no-show-raw-insn", str(library)], capture_output=True,
                               text=True, check=True).stdout
