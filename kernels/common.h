@@ -105,8 +105,8 @@ typedef CAT(uint, LANES) vuint;
  * one vgatherdps (a float2 texel: two vgatherdpd and two shuffles) -- the same
  * loads, so the same bits, measured 1.2-1.35x faster on every sampling kernel
  * (docs/PERFORMANCE.md).  All lanes load (mask all ones), as above.  AVX2
- * hosts (8- and 16-lane builds) use AVX2's 8-wide gathers, below; other
- * targets (GPUs, other OpenCL CPU runtimes) keep the per-lane loads.
+ * hosts (8- and 16-lane builds) gather float2 texels with AVX2's vgatherdpd,
+ * below; other targets (GPUs, other OpenCL CPU runtimes) keep the per-lane loads.
  * The builtins take a flat address: on a CPU every address space is one. */
 #if LANES == 16 && IBAO_POCL_BUILTINS && defined(__AVX512F__)
 #define HW_GATHER 1
@@ -151,30 +151,17 @@ inline float16 hw_gather_pairs(const ulong base, const int8 index) {
         second = (vfloat)(lo_.odd, hi_.odd);                                  \
     } while (0)
 #elif (LANES == 8 || LANES == 16) && IBAO_POCL_BUILTINS && defined(__AVX2__)
-/* Hardware gathers on AVX2 hosts (8- and 16-lane PoCL builds): clang's AVX2 builtins gather 8 floats
- * (vgatherdps, ymm) or 4 float2 texels as doubles (vgatherdpd, ymm) per instruction; a 16-lane vector is
- * two (four) of them.  The same loads as the per-lane ones (every lane, mask all ones), so the same bits. */
+/* Hardware gathers on AVX2 hosts (8- and 16-lane PoCL builds), for float2 texels only: clang's AVX2
+ * builtin gathers 4 of them as doubles per vgatherdpd (ymm), the same loads as the per-lane ones (every
+ * lane, mask all ones), so the same bits -- measured 1.12x on IBAO's sampling loop on a Zen 3 EPYC.  Its
+ * 4-byte vgatherdps was slower there than the per-lane loads (0.89x on SSAO; docs/PERFORMANCE.md), so
+ * GATHER_F and GATHER_U stay per lane. */
 #define HW_GATHER 1
-typedef float __attribute__((vector_size(32))) hw_v8sf;
-typedef int __attribute__((vector_size(32))) hw_v8si;
 typedef int __attribute__((vector_size(16))) hw_v4si;
 typedef double __attribute__((vector_size(32))) hw_v4df;
-/* OpenCL vectors and the builtins' vector types share their bits, not their type. */
-typedef union { hw_v8sf v; float8 e; } hw_floats8;
-typedef union { hw_v8si v; int8 e; } hw_ints8;
+/* OpenCL vectors and the builtin's vector types share their bits, not their type. */
 typedef union { hw_v4si v; int4 e; } hw_ints4;
 typedef union { hw_v4df v; float8 e; } hw_pairs4;
-
-/* 8 floats at base + 4 index[k] bytes. */
-inline float8 hw_gather8_f(const ulong base, const int8 index) {
-    hw_ints8 i;
-    hw_floats8 zero, all, out;
-    i.e = index;
-    zero.e = (float8)0.0f;
-    all.e = as_float8((int8)-1);
-    out.v = __builtin_ia32_gatherd_ps256(zero.v, (const float *)base, i.v, all.v, 4);
-    return out.e;
-}
 
 /* 4 float2 texels (as 8-byte elements) at base + 8 index[k] bytes: x0, y0, x1, y1, ... */
 inline float8 hw_gather4_pairs(const ulong base, const int4 index) {
@@ -187,8 +174,9 @@ inline float8 hw_gather4_pairs(const ulong base, const int4 index) {
     return out.e;
 }
 
+#define GATHER_F(p, i) GATHER(vfloat, p, i, )
+#define GATHER_U(p, i) GATHER(vuint, p, i, )
 #if LANES == 8
-#define GATHER_F(p, i) hw_gather8_f((ulong)(p), (i))
 #define GATHER_PAIR(p, i, first, second)                                      \
     do {                                                                      \
         const float8 lo_ = hw_gather4_pairs((ulong)(p), (i).lo);              \
@@ -197,7 +185,6 @@ inline float8 hw_gather4_pairs(const ulong base, const int4 index) {
         second = (vfloat)(lo_.odd, hi_.odd);                                  \
     } while (0)
 #else
-#define GATHER_F(p, i) ((vfloat)(hw_gather8_f((ulong)(p), (i).lo), hw_gather8_f((ulong)(p), (i).hi)))
 #define GATHER_PAIR(p, i, first, second)                                      \
     do {                                                                      \
         const float8 a_ = hw_gather4_pairs((ulong)(p), (i).lo.lo);            \
@@ -208,7 +195,6 @@ inline float8 hw_gather4_pairs(const ulong base, const int4 index) {
         second = (vfloat)(a_.odd, b_.odd, c_.odd, d_.odd);                    \
     } while (0)
 #endif
-#define GATHER_U(p, i) v_as_uint(GATHER_F(p, i)) /* a load moves bits: any 4-byte texel */
 #else
 #define HW_GATHER 0
 #define GATHER_F(p, i) GATHER(vfloat, p, i, )

@@ -63,11 +63,13 @@ def _host_flags() -> set:
         return set()
 
 
-#: Kernels whose sampling loops gather per lane, and the vgather forms their builds use (common.h).
-GATHERING = {"ssao": ("vgatherdps",), "ibao": ("vgatherdpd",), "hbao": ("vgatherdps",), "gtao": ("vgatherdps",),
-             "vbao": ("vgatherdps",)}
+#: Kernels whose sampling loops gather per lane, and the vgather forms their builds use (common.h): on
+#: AVX-512 every gather; on AVX2 the float2 gathers only (IBAO's surfels; its 4-byte gathers measured slower).
+AVX512 = "avx512f" in _host_flags()
+GATHERING = ({"ssao": ("vgatherdps",), "ibao": ("vgatherdpd",), "hbao": ("vgatherdps",), "gtao": ("vgatherdps",),
+              "vbao": ("vgatherdps",)} if AVX512 else {"ibao": ("vgatherdpd",)})
 #: The lane counts whose builds gather in hardware: 16 on AVX-512 hosts, 8 and 16 on AVX2 hosts.
-HARDWARE_GATHER_LANES = (16,) if "avx512f" in _host_flags() else (8, 16) if "avx2" in _host_flags() else ()
+HARDWARE_GATHER_LANES = (16,) if AVX512 else (8, 16) if "avx2" in _host_flags() else ()
 
 
 @pytest.mark.skipif(not HARDWARE_GATHER_LANES, reason="hardware gathers are built on AVX-512 and AVX2 hosts only")
