@@ -10,7 +10,7 @@ by side in one run.
 """
 
 from .output import table, write_json, write_png
-from .runner import run_suite
+from .runner import run_suite, steps
 from .suites import FIG5, QUICK, SUITES, Suite
 
-__all__ = ["FIG5", "QUICK", "SUITES", "Suite", "run_suite", "table", "write_json", "write_png"]
+__all__ = ["FIG5", "QUICK", "SUITES", "Suite", "run_suite", "steps", "table", "write_json", "write_png"]

@@ -8,7 +8,7 @@ import os
 import numpy as np
 
 from ibao_cl.io import atomic_write
-from ibao_cl.plotting import pyplot, save_figure
+from ibao_cl.plotting import pyplot, save_figure, style
 from ibao_cl.quality import plot_pareto
 
 
@@ -113,8 +113,14 @@ def write_json(report: dict, path: str | os.PathLike) -> None:
 
 
 def write_png(report: dict, path: str | os.PathLike) -> None:
+    """bench.png: :func:`figure`, saved."""
+    save_figure(figure(report), path)
+
+
+def figure(report: dict):
     """Fig. 5 (device ms against samples, one line per method), quality against time, frame time along the
-    path; with ``--profile`` also quality against modelled memory traffic."""
+    path; with ``--profile`` also quality against modelled memory traffic.  Each method in its registry
+    style (:func:`ibao_cl.plotting.style`) in every panel."""
     plt = pyplot()
     traffic = report.get("traffic")
     fig, axes = plt.subplots(1, 4 if traffic else 3, figsize=(25 if traffic else 19, 4.8))
@@ -126,7 +132,7 @@ def write_png(report: dict, path: str | os.PathLike) -> None:
         med = np.array([r["device_ms_median"] for r in rows])
         lo = med - np.array([r["device_ms_min"] for r in rows])
         hi = np.array([r["device_ms_max"] for r in rows]) - med
-        left.errorbar(n, med, yerr=[lo, hi], marker="o", capsize=3, label=name)
+        left.errorbar(n, med, yerr=[lo, hi], capsize=3, label=name, **{"marker": "o", **style(name)})
     left.set_xscale("log", base=2)
     left.set_xticks(sorted({r["samples"] for r in report["results"]}))
     left.get_xaxis().set_major_formatter(plt.matplotlib.ticker.ScalarFormatter())
@@ -135,7 +141,8 @@ def write_png(report: dict, path: str | os.PathLike) -> None:
     size = f"{report['results'][0]['width']}x{report['results'][0]['height']}"
     left.set_title(f"Fig. 5 on {report['machine']['device']}, {size}")
     for name, p in report["path"].items():
-        right.plot([f["frame"] for f in p["frames"]], [f["device_ms_median"] for f in p["frames"]], marker="o",
+        right.plot([f["frame"] for f in p["frames"]], [f["device_ms_median"] for f in p["frames"]],
+                   **{"marker": "o", **style(name)},
                    label=f"{name} (swing {_fmt(p['swing']['max_over_min'], '.2f')})")
     right.set_xlabel("frame along the path (flying toward a column)")
     right.set_ylabel("device time (ms)")
@@ -150,4 +157,4 @@ def write_png(report: dict, path: str | os.PathLike) -> None:
         ax.grid(True, alpha=0.3)
         ax.legend()
     fig.tight_layout()
-    save_figure(fig, path)
+    return fig

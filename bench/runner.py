@@ -89,7 +89,7 @@ def sweep(suite: Suite, rt: Runtime, gb, camera, radius: float, progress) -> lis
     for _ in range(suite.repeats):
         for p in points:
             samples[p].append(span_ms(pipelines[p]()))
-        progress(len(points))
+            progress(1)  # step by step, so that a log line marks every tenth
     results = []
     for (name, n), times in samples.items():
         timing = Timing(tuple(times))
@@ -159,6 +159,15 @@ def quality(suite: Suite, scene, rt: Runtime, cache) -> list:
     return evaluation.figures
 
 
+def steps(suite: Suite, path_frames: int, profile: bool) -> int:
+    """The progress steps :func:`run_suite` reports: per (method, samples) point its warm-up, timed rounds and
+    library calls; each path frame; the quality figures; the trace-switch check; with ``profile`` each main
+    kernel's simulated path and each point's modelled traffic."""
+    points = len(suite.samples) * len(suite.methods)
+    mains = len(dict.fromkeys(registry.method(m).main for m in suite.methods))
+    return points * (2 + suite.repeats) + path_frames + 2 + ((mains + points) if profile else 0)
+
+
 def run_suite(suite: Suite, *, device=None, cache=None, profile: bool = False, progress=None) -> dict:
     """Run every part of ``suite``; returns what bench.json holds."""
     from ibao_cl.gbuffer import render_gbuffer
@@ -174,6 +183,7 @@ def run_suite(suite: Suite, *, device=None, cache=None, profile: bool = False, p
     results = sweep(suite, rt, gb, camera, scene.radius, report)
     paths = path_swings(suite, rt, scene, camera, report)
     figures = {(f["method"], f["samples"]): f for f in quality(suite, scene, rt, cache)}
+    report(1)
     for r in results:
         f = figures.get((r["method"], r["samples"]))
         if f is not None:
@@ -184,8 +194,9 @@ def run_suite(suite: Suite, *, device=None, cache=None, profile: bool = False, p
     for r in results:
         r["pareto"] = (r["method"], r["samples"]) in front
     trace_switch = trace_switch_ratio(rt, gb, camera, scene.radius, max(suite.repeats, 15))
-    simulated = _simulated_path(suite, scene, device) if profile else None
-    traffic = _modelled_traffic(suite, scene, results, device) if profile else None
+    report(1)
+    simulated = _simulated_path(suite, scene, device, report) if profile else None
+    traffic = _modelled_traffic(suite, scene, results, device, report) if profile else None
     return {
         "suite": suite.name, "machine": machine(rt), "ceilings": ceilings,
         "parameters": {k: (list(v) if isinstance(v, tuple) else v) for k, v in vars(suite).items()},
@@ -260,7 +271,7 @@ def _add_ratios(r: dict, results: list, ceilings: dict) -> None:
 TRAFFIC_PRESET = "hd3870"
 
 
-def _modelled_traffic(suite: Suite, scene, results: list, device) -> dict:
+def _modelled_traffic(suite: Suite, scene, results: list, device, progress) -> dict:
     """Every (method, samples) point's modelled DRAM bytes per pixel, all its passes summed
     (:func:`ibao_cl.profiler.method_traffic`), on the timed view at the timed size (at 320x180 the HD 3870's
     L2 holds every method's frame, and each pass costs its compulsory reads only); each result row gets
@@ -276,13 +287,14 @@ def _modelled_traffic(suite: Suite, scene, results: list, device) -> dict:
                                  preset=TRAFFIC_PRESET, normals=gb.normals, device=device)
         r["dram_bytes_per_pixel"] = traffic["dram_bytes_per_pixel"]
         passes[f"{r['method']}/{r['samples']}"] = traffic["passes"]
+        progress(1)
     front = pareto_front(results, "dram_bytes_per_pixel", "rmse")
     for r in results:
         r["traffic_pareto"] = (r["method"], r["samples"]) in front
     return {"preset": TRAFFIC_PRESET, "size": list(suite.size), "passes": passes}
 
 
-def _simulated_path(suite: Suite, scene, device) -> dict:
+def _simulated_path(suite: Suite, scene, device, progress) -> dict:
     """The profiler's simulated L1 misses and DRAM bytes along the path (HD 3870 preset, 320x180)."""
     from ibao_cl.profiler import profile_path
 
@@ -292,4 +304,5 @@ def _simulated_path(suite: Suite, scene, device) -> dict:
         prof = profile_path(name, scene, poses, size=(320, 180), preset="hd3870", samples=suite.path_samples,
                             repeats=1, device=device)
         out[name] = {"preset": "hd3870", "size": [320, 180], **prof.as_dict()}
+        progress(1)
     return out

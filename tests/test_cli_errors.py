@@ -99,6 +99,13 @@ def test_three_channel_npy_is_refused_with_its_shape(capsys, tmp_path):
     assert run(["apply", "depth.npy", "--fov", "60", "--channel", "1", "--out", "ao.exr"], capsys)[0] == 0
 
 
+def test_a_stack_of_depth_maps_is_named_a_stack(capsys, tmp_path):
+    np.save(tmp_path / "depth.npy", np.full((3, 24, 32), 2.0, np.float32))
+    code, err = run(["apply", "depth.npy", "--fov", "60", "--out", "ao.exr"], capsys)
+    assert_one_line(code, err, "a stack of 3 depth maps of 24x32?")
+    assert "--out-dir" in err and not (tmp_path / "ao.exr").exists()
+
+
 def test_a_size_no_machine_has_is_refused_with_its_figure(capsys, no_allocation):
     code, err = run(["render", "--size", "100000x100000", "--out", "x.png"], capsys)
     assert_one_line(code, err, "render of 100000x100000 needs about ")

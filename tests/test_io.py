@@ -465,3 +465,31 @@ def test_sigterm_handler_is_installed_only_during_a_main_thread_write(tmp_path, 
         assert seen["MainThread"] is own_handler and signal.getsignal(signal.SIGTERM) is own_handler
     finally:
         signal.signal(signal.SIGTERM, previous)
+
+
+def test_a_text_file_named_npy_is_not_numpy(tmp_path):
+    path = tmp_path / "depth.npy"
+    path.write_text("1.0 2.0\n3.0 4.0\n")
+    with pytest.raises(InputError, match=r"is not a NumPy \.npy file") as info:
+        ibio.read_depth(path)
+    assert "pickle" not in str(info.value)
+
+
+def test_an_npy_of_python_objects_is_refused_without_pickle_advice(tmp_path):
+    path = tmp_path / "depth.npy"
+    np.save(path, np.array([[1.0, "a"]], dtype=object), allow_pickle=True)
+    with pytest.raises(InputError, match="holds Python objects, not numbers") as info:
+        ibio.read_depth(path)
+    assert "allow_pickle" not in str(info.value)
+
+
+def test_depth_beyond_float32_is_an_input_error_not_a_warning(tmp_path):
+    import warnings
+
+    path = tmp_path / "depth.npy"
+    np.save(path, np.array([[1, 2], [3, 4]], np.uint32))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no numpy RuntimeWarning on the way
+        with pytest.raises(InputError, match=r"4 values exceed float32's range \(largest 4e\+39 after scale=1e\+39\)"):
+            ibio.read_depth(path, scale=1e39)
+        assert ibio.read_depth(path, scale=0.5).tolist() == [[0.5, 1.0], [1.5, 2.0]]

@@ -508,6 +508,10 @@ def _apply_dataset(args) -> int:
     return 0
 
 
+#: More channels than an image file holds (RGBA): a (K, H, W) array with few K and many "channels" is a stack.
+MAX_IMAGE_CHANNELS = 4
+
+
 def _check_depth_array(path: str, channel) -> None:
     """A .npy of more than one channel needs --channel: depth is (H, W), and the file names no channel."""
     if channel is not None or os.path.splitext(path)[1].lower() != ".npy" or not os.path.isfile(path):
@@ -517,6 +521,10 @@ def _check_depth_array(path: str, channel) -> None:
     except Exception:  # read_depth reports an unreadable file
         return
     if len(shape) == 3 and shape[2] != 1:
+        if shape[2] > MAX_IMAGE_CHANNELS and shape[0] <= MAX_IMAGE_CHANNELS:  # reads as a stack of frames
+            raise UsageError(f"{path!r} holds an array of shape {shape}; depth must be (H, W) -- a stack of "
+                             f"{shape[0]} depth maps of {shape[1]}x{shape[2]}? save one .npy per frame (apply "
+                             f"--out-dir maps a folder of them), or pass --channel N to read it as (H, W, C)")
         raise UsageError(f"{path!r} holds an array of shape {shape}; depth must be (H, W) -- "
                          f"pass --channel N to take one of its {shape[2]} channels")
 
@@ -690,8 +698,7 @@ def _cmd_bench(args) -> int:
     _check_bench_size(suite, path_frames)
     _check_device(args, suite.size)
     with _output_folder(args.out):
-        points = len(suite.samples) * len(suite.methods)
-        progress = _progress(points * (2 + suite.repeats) + path_frames, "bench")
+        progress = _progress(bench.steps(suite, path_frames, args.profile), "bench")
         report = bench.run_suite(suite, device=args.device, profile=args.profile, progress=progress.update)
         progress.close()
         json_path, png_path = os.path.join(args.out, "bench.json"), os.path.join(args.out, "bench.png")
@@ -839,7 +846,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 #: What ``bench --quick`` takes, measured (--help says it).
-QUICK_BENCH_TIME = "about 15 s on a 2-core CPU"
+QUICK_BENCH_TIME = "about 25 s on a 2-core CPU the first time (kernel builds, its reference), 10 s after"
 
 
 # ---- running a command: one line and an exit status for every failure ---------------------------

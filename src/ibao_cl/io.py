@@ -119,8 +119,15 @@ def read_depth(path: str | os.PathLike, *, channel: str | int | None = None, sca
             f"depth file {path!r} holds integer data ({data.dtype}); pass scale= (world units per integer step) "
             f"to convert it to depth"
         )
-    depth = data.astype(np.float64) * (1.0 if scale is None else scale)
-    return np.ascontiguousarray(depth, dtype=np.float32)
+    with np.errstate(over="ignore", invalid="ignore"):
+        depth = data.astype(np.float64) * (1.0 if scale is None else scale)
+        single = np.ascontiguousarray(depth, dtype=np.float32)
+    overflowed = np.isfinite(depth) & ~np.isfinite(single)
+    if overflowed.any():
+        raise InputError(f"depth file {path!r}: {int(overflowed.sum())} values exceed float32's range "
+                         f"(largest {float(np.abs(depth[overflowed]).max()):.4g}"
+                         f"{'' if scale is None else f' after scale={scale:g}'}); depth is float32")
+    return single
 
 
 def _path(path, what: str) -> str:
@@ -151,9 +158,26 @@ def _read_oiio(path: str, channel) -> tuple[np.ndarray, bool]:
     return pixels.reshape(spec.height, spec.width), is_integer
 
 
+#: What every .npy file starts with (NumPy's format description, "npy-format").
+NPY_MAGIC = b"\x93NUMPY"
+
+
 def _read_npy(path: str, channel) -> tuple[np.ndarray, bool]:
     try:
+        with open(path, "rb") as handle:
+            magic = handle.read(len(NPY_MAGIC))
+    except OSError as exc:
+        raise InputError(f"depth file {path!r} could not be read: {exc.strerror or exc}") from None
+    if magic != NPY_MAGIC:
+        raise InputError(f"depth file {path!r} is not a NumPy .npy file (it does not start with the .npy "
+                         f"header); save depth with numpy.save")
+    try:
         data = np.load(path, allow_pickle=False)
+    except ValueError as exc:
+        if "pickle" in str(exc):
+            raise InputError(f"depth file {path!r} holds Python objects, not numbers; expected a float or "
+                             f"integer array") from None
+        raise InputError(f"depth file {path!r} could not be read as .npy: {exc}") from None
     except Exception as exc:
         raise InputError(f"depth file {path!r} could not be read as .npy: {exc}") from None
     if data.dtype == bool or data.dtype.kind not in "iuf":

@@ -1,8 +1,13 @@
-"""matplotlib without a display, and figures saved atomically."""
+"""matplotlib without a display, one style per method, and figures saved atomically."""
 
 from __future__ import annotations
 
+import functools
 import os
+
+#: Markers dealt to the registry's names in order (with tab20's colours: a filtered method and its raw pass
+#: are one hue, dark and light).
+MARKERS = ("o", "s", "^", "v", "D", "P", "X", "*", "h", "<", ">", "p", "d", "H", "8", "+")
 
 
 def pyplot():
@@ -15,6 +20,23 @@ def pyplot():
     import matplotlib.pyplot as plt
 
     return plt
+
+
+@functools.lru_cache(maxsize=None)
+def _names() -> tuple[str, ...]:
+    from .methods import KERNELS, METHODS
+
+    return tuple(METHODS) + tuple(k for k in KERNELS if k not in METHODS)
+
+
+def style(name: str) -> dict:
+    """``color`` and ``marker`` of method or kernel ``name`` in every plot: the same in each panel and
+    each figure, distinct for every name of the registry (others: matplotlib's cycle)."""
+    names = _names()
+    if name not in names:
+        return {}
+    index = names.index(name)
+    return {"color": pyplot().get_cmap("tab20")(index % 20), "marker": MARKERS[index % len(MARKERS)]}
 
 
 def save_figure(fig, path: str | os.PathLike, **options) -> None:

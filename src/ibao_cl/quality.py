@@ -20,7 +20,7 @@ from .camera import Camera
 from .gbuffer import GBuffer, render_gbuffer
 from .methods import method as lookup_method
 from .reference import reference_ao
-from .plotting import pyplot, save_figure
+from .plotting import pyplot, save_figure, style
 
 ENV_CACHE = "IBAO_CL_CACHE"
 
@@ -145,7 +145,8 @@ def plot_pareto(ax, points: list[dict], cost: str, error: str, *, xlabel: str, w
         rows = sorted((p for p in points if p["method"] == name and p.get(error) is not None), key=lambda p: p[cost])
         if not rows:
             continue
-        line, = ax.plot([p[cost] for p in rows], [p[error] for p in rows], marker="o", label=name)
+        line, = ax.plot([p[cost] for p in rows], [p[error] for p in rows], label=name,
+                        **{"marker": "o", **style(name)})
         for p in rows:
             ax.annotate(str(p["samples"]), (p[cost], p[error]), textcoords="offset points", xytext=(4, 3),
                         fontsize=7, color=line.get_color())

@@ -6,7 +6,7 @@ import os
 
 import numpy as np
 
-from ..plotting import pyplot, save_figure
+from ..plotting import pyplot, save_figure, style
 
 
 def _bin_centres(report: dict) -> np.ndarray:
@@ -28,7 +28,7 @@ def plot_depth_bins(reports: dict, path: str | os.PathLike, *, title: str = "") 
     fig, axes = plt.subplots(1, 3, figsize=(14, 4))
     for ax, (key, label, log) in zip(axes, panels):
         for method, report in reports.items():
-            ax.plot(_bin_centres(report), _column(report, key), marker="o", label=method)
+            ax.plot(_bin_centres(report), _column(report, key), label=method, **{"marker": "o", **style(method)})
         ax.set_xscale("log")
         ax.xaxis.set_minor_formatter(ticker.NullFormatter())
         ax.xaxis.set_major_formatter(ticker.FormatStrFormatter("%g"))
@@ -56,7 +56,7 @@ def plot_reuse(reports: dict, path: str | os.PathLike, *, title: str = "") -> No
         share = np.array([b["count"] for b in hist["bins"]], dtype=float) / max(hist["accesses"], 1)
         left.step(lo, share, where="post", label=f"{method} (cold {hist['cold'] / max(hist['accesses'], 1):.0%})")
         curve = reuse["miss_ratio_curve"]
-        right.plot(curve["capacity_lines"], curve["miss_ratio"], marker=".", label=method)
+        right.plot(curve["capacity_lines"], curve["miss_ratio"], label=method, **{"marker": ".", **style(method)})
     left.set_xscale("log", base=2)
     left.set_xlabel("LRU reuse distance (distinct lines, log2 bins)")
     left.set_ylabel("fraction of L1 accesses")
@@ -78,8 +78,8 @@ def plot_path(paths: dict, path: str | os.PathLike, *, title: str = "") -> None:
     for method, prof in paths.items():
         frames = prof.frames
         x = [f["frame"] for f in frames]
-        top.plot(x, [f["kernel_ms"]["median_ms"] for f in frames], marker="o", label=method)
-        bottom.plot(x, [f["l1_misses"] for f in frames], marker="o", label=method)
+        top.plot(x, [f["kernel_ms"]["median_ms"] for f in frames], label=method, **{"marker": "o", **style(method)})
+        bottom.plot(x, [f["l1_misses"] for f in frames], label=method, **{"marker": "o", **style(method)})
     top.set_ylabel("kernel time (ms, median)")
     bottom.set_ylabel("simulated L1 misses / frame")
     bottom.set_xlabel("frame along the path (toward the column)")
