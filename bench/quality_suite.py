@@ -257,7 +257,12 @@ def split_of(scene: str) -> str:
 
 @dataclass(frozen=True, eq=False)
 class Case:
-    """One view of one scene at one radius: the method's inputs and the reference."""
+    """One view of one scene at one radius: the method's inputs and the reference.
+
+    With a guard band, ``camera``, ``depth`` and ``normals`` are the wider
+    view the methods run on and ``guard`` the rows and columns they drop;
+    ``mask`` and ``reference`` are of the view itself.
+    """
 
     scene: str
     view: str
@@ -268,6 +273,18 @@ class Case:
     normals: np.ndarray
     mask: np.ndarray
     reference: np.ndarray
+    guard: tuple = (0, 0)
+
+    @property
+    def keywords(self) -> dict:
+        """The keywords a method call on this case takes beyond radius and samples (the guard, if any)."""
+        return {"guard": self.guard} if self.guard != (0, 0) else {}
+
+    @property
+    def view_depth(self) -> np.ndarray:
+        """The depth of the view itself (without the guard band)."""
+        gy, gx = self.guard
+        return self.depth[gy:self.depth.shape[0] - gy, gx:self.depth.shape[1] - gx]
 
 
 def reference_path(cache: Path, scene: SuiteScene, view: View, size, radius: float, rays: int,
@@ -305,22 +322,30 @@ def default_cache() -> Path:
     return cache_dir() / "references"
 
 
-def build_cases(suite_scenes, *, size=SIZE, radii=RADII, rays=RAYS, cache=None, log=None) -> list[Case]:
-    """Every (scene, view, radius) case, references from the cache or traced (``log`` reports those)."""
+def build_cases(suite_scenes, *, size=SIZE, radii=RADII, rays=RAYS, cache=None, log=None,
+                guard_band: float = 0.0) -> list[Case]:
+    """Every (scene, view, radius) case, references from the cache or traced (``log`` reports those).
+
+    ``guard_band``: the fraction of each side rendered beyond every edge for
+    the methods (:meth:`ibao_cl.Camera.with_guard_band`); the references
+    are of the view itself, the same files as without a band.
+    """
     cache = default_cache() if cache is None else Path(cache)
     cases = []
     for scene in suite_scenes:
         camera = scene.camera(size)
+        wide, guard = camera.with_guard_band(guard_band)
         for view in scene.views:
-            gbuffer = render_gbuffer(scene.mesh, camera, view.matrix())
+            wide_gbuffer = render_gbuffer(scene.mesh, wide, view.matrix())
+            gbuffer = wide_gbuffer.cropped(guard, camera)
             for radius in radii:
                 start = time.perf_counter()
                 cached = reference_path(cache, scene, view, size, radius, rays).exists()
                 reference = cached_reference(cache, scene, view, size, radius, rays, gbuffer=gbuffer)
                 if log and not cached:
                     log(f"reference {scene.name}/{view.name} R={radius:g}: {time.perf_counter() - start:.1f} s")
-                cases.append(Case(scene.name, view.name, split_of(scene.name), float(radius), camera,
-                                  gbuffer.depth, gbuffer.normals, gbuffer.mask, reference))
+                cases.append(Case(scene.name, view.name, split_of(scene.name), float(radius), wide,
+                                  wide_gbuffer.depth, wide_gbuffer.normals, gbuffer.mask, reference, guard))
     return cases
 
 
@@ -357,11 +382,15 @@ def score(method, cases, *, samples=SAMPLES, device=None, params: dict | None = 
     """
     run, params = runner(method), params or {}
     label = name or (method if isinstance(method, str) else getattr(method, "__name__", "method"))
+    # A reference method (the ray-march limit) ignores the sample count: one run per case.
+    once = isinstance(method, str) and lookup_method(method).reference
     rows = []
     for case in cases:
+        ao = None
         for n in samples:
-            ao = run(case.depth, case.camera, case.normals, radius=case.radius, samples=int(n), device=device,
-                     **params)
+            if ao is None or not once:
+                ao = run(case.depth, case.camera, case.normals, radius=case.radius, samples=int(n),
+                         device=device, **case.keywords, **params)
             rows.append({"method": label, "scene": case.scene, "view": case.view, "split": case.split,
                          "radius": case.radius, "samples": int(n), **score_case(ao, case)})
     return rows
@@ -466,7 +495,7 @@ def views_text(suite_scenes) -> str:
 
 #: The views and methods of the README's contact sheets (``--sheets``).
 SHEET_VIEWS = ("nave/default", "sponza/mid", "bunny-room/near")
-SHEET_METHODS = ("ssao", "hbao", "gtao", "vbao", "ibao")
+SHEET_METHODS = ("ssao", "hbao", "gtao", "vbao", "ibao", "ssrt")
 
 
 def write_sheets(cases, folder: Path, *, views=SHEET_VIEWS, methods=SHEET_METHODS, radius: float = 1.0,
@@ -481,8 +510,8 @@ def write_sheets(cases, folder: Path, *, views=SHEET_VIEWS, methods=SHEET_METHOD
         if f"{case.scene}/{case.view}" not in views or case.radius != radius:
             continue
         images = {(m, samples): runner(m)(case.depth, case.camera, case.normals, radius=radius, samples=samples,
-                                          device=device) for m in methods}
-        evaluation = Evaluation(case.camera, SimpleNamespace(depth=case.depth), case.reference, images, [])
+                                          device=device, **case.keywords) for m in methods}
+        evaluation = Evaluation(case.camera, SimpleNamespace(depth=case.view_depth), case.reference, images, [])
         path = folder / f"sheet-{case.scene}-{case.view}.png"
         folder.mkdir(parents=True, exist_ok=True)
         title = f"{case.scene} / {case.view} ({case.split} scene), R = {radius:g} m, {samples} samples"
@@ -504,7 +533,7 @@ def parse_size(text: str) -> tuple:
 
 
 def input_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
-    """The options that choose the scenes, references and device (shared with bench/tune.py)."""
+    """The options that choose the scenes, references and device (shared with studies/tune.py)."""
     parser.add_argument("--shared", default=None, help=f"folder whose scenes/ holds the real meshes (default ${ENV_SHARED}; without it they are skipped)")
     parser.add_argument("--cache", type=Path, default=None,
                         help="reference cache (default ~/.cache/ibao_cl/references)")
@@ -512,6 +541,9 @@ def input_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     parser.add_argument("--rays", type=int, default=RAYS, help="reference rays per pixel (default 1024)")
     parser.add_argument("--scenes", type=lambda t: tuple(t.split(",")), default=None, help="a subset, comma-separated")
     parser.add_argument("--device", default="pocl", help="OpenCL device name substring (default pocl)")
+    parser.add_argument("--guard-band", type=float, default=0.0, metavar="F",
+                        help="render each view wider by F of each side for the methods, sampled but not scored "
+                             "(default 0: no band)")
     return parser
 
 
@@ -528,7 +560,7 @@ def main(argv=None) -> None:
     start = time.perf_counter()
     suite_scenes = scenes(args.scenes, shared=args.shared, log=lambda m: print(m, file=sys.stderr))
     cases = build_cases(suite_scenes, size=args.size, radii=args.radii, rays=args.rays, cache=args.cache,
-                        log=lambda m: print(m, file=sys.stderr))
+                        log=lambda m: print(m, file=sys.stderr), guard_band=args.guard_band)
     inputs_s = time.perf_counter() - start
     rows = run_suite(cases, samples=args.samples, device=Runtime(args.device))
     seconds = {"inputs_s": inputs_s, "total_s": time.perf_counter() - start}

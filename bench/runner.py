@@ -155,7 +155,7 @@ def quality(suite: Suite, scene, rt: Runtime, cache) -> list:
     from ibao_cl.quality import evaluate
 
     evaluation = evaluate(scene, size=suite.quality_size, methods=list(suite.methods), samples=suite.samples,
-                          rays=suite.quality_rays, device=rt, cache=cache)
+                          rays=suite.quality_rays, device=rt, cache=cache, guard_band=suite.guard_band)
     return evaluation.figures
 
 

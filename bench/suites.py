@@ -22,6 +22,9 @@ from ibao_cl import methods as registry
 from ibao_cl.errors import InputError
 
 METHODS = tuple(registry.METHODS)
+#: The timed sweep's methods: every method but the reference ones (the ray-march limit is a yardstick for
+#: quality, not a method for frames; ``--methods ssrt`` times it).
+TIMED = tuple(name for name, m in registry.METHODS.items() if not m.reference)
 #: The method every other is compared with: the paper's traditional pipeline.
 BASELINE = "ssao"
 
@@ -34,7 +37,7 @@ class Suite:
     scene: str = "nave"
     size: tuple = (1280, 720)
     samples: tuple = (4, 8, 16, 32, 64)
-    methods: tuple = METHODS
+    methods: tuple = TIMED
     repeats: int = 10  #: timed runs per point, interleaved across points in rounds
     warmup: int = 2  #: untimed runs per point before the first round
     wall_repeats: int = 3  #: timed library calls per point (upload, kernels, download)
@@ -43,6 +46,8 @@ class Suite:
     path_repeats: int = 5
     quality_size: tuple = (320, 180)
     quality_rays: int = 256
+    #: fraction of each side rendered beyond the quality view's edges for the methods (0: none)
+    guard_band: float = 0.0
     ceiling_repeats: int = 5
 
     def __post_init__(self) -> None:
@@ -52,6 +57,9 @@ class Suite:
         _count("warmup", self.warmup, 0)
         _size("size", self.size)
         _size("quality_size", self.quality_size)
+        if isinstance(self.guard_band, bool) or not isinstance(self.guard_band, (int, float)) \
+                or not 0.0 <= self.guard_band <= 1.0:
+            raise InputError(f"a Suite's guard_band must be a fraction in [0, 1], got {self.guard_band!r}")
         if not self.samples or not self.methods:
             raise InputError("a Suite needs at least one sample count and one method")
         for value in self.samples:

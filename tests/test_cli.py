@@ -147,7 +147,7 @@ def test_profile_writes_report_and_plots(tmp_path, capsys):
     assert cli.main(["profile", "--scene", "spheres", "--size", "48x27", "--samples", "4", "--path-frames", "2",
                      "--path-size", "32x18", "--repeats", "1", "--out", str(out)]) == 0
     data = json.loads((out / "profile.json").read_text())
-    main_kernels = {m.main for m in methods.METHODS.values()}
+    main_kernels = {m.main for m in methods.METHODS.values() if not m.reference}  # the limit is left out
     assert set(data["reports"]) == main_kernels and set(data["paths"]) == main_kernels
     assert all(len(path["frames"]) == 2 for path in data["paths"].values())  # --path-frames 2
     for name in ("depth_bins.png", "reuse.png", "path.png"):
@@ -167,8 +167,8 @@ def test_bench_quick_smoke(tmp_path, capsys):
     assert machine["device"] in " / ".join(d.label for d in ibao_cl.devices())
     assert machine["package_version"] == ibao_cl.__version__ and machine["compute_units"] >= 1
     assert report["parameters"]["repeats"] == 2 and report["parameters"]["size"] == [40, 24]
-    assert {(r["method"], r["samples"]) for r in report["results"]} == {
-        (m, n) for m in methods.METHODS for n in (4, 8)}
+    timed = [m for m, spec in methods.METHODS.items() if not spec.reference]  # the limit is not timed
+    assert {(r["method"], r["samples"]) for r in report["results"]} == {(m, n) for m in timed for n in (4, 8)}
     for r in report["results"]:
         times = r["device_ms_all"]
         assert (r["width"], r["height"]) == (40, 24) and len(times) == 2
@@ -179,7 +179,7 @@ def test_bench_quick_smoke(tmp_path, capsys):
         assert r["baseline"] == "ssao"
         assert r["speedup_vs_baseline"] == pytest.approx(base["device_ms_median"] / r["device_ms_median"])
         assert 0 < r["rmse"] < 0.5 and -1 <= r["ssim"] <= 1
-    assert set(report["path"]) == set(methods.METHODS)
+    assert set(report["path"]) == set(timed)
     points = [(r["device_ms_median"], r["rmse"]) for r in report["results"]]
     for r in report["results"]:  # on the front exactly when no other point beats it on both
         beaten = any(t <= r["device_ms_median"] and e <= r["rmse"] and (t, e) != (r["device_ms_median"], r["rmse"])

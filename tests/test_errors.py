@@ -1,5 +1,6 @@
 """Bad input gets a clear error that names the argument and what was expected."""
 
+import inspect
 import re
 
 import numpy as np
@@ -63,6 +64,8 @@ def test_bad_normals(method, normals, message):
     ({"radius": "1"}, "radius must be a real number"),
 ])
 def test_bad_common_parameters(method, kwargs, message):
+    if "samples" in kwargs and "samples" not in inspect.signature(method).parameters:
+        message = "samples"  # the ray-march limit counts rays and steps: a sample count is a TypeError
     with pytest.raises((ValueError, TypeError), match=message):
         method(DEPTH, CAMERA, **kwargs)
 

@@ -9,7 +9,7 @@ The closed forms are those of the ray-traced reference (docs/CONVENTIONS.md, sec
   ``A(rho)`` integrated here exactly (analytic ray-sphere hits cut at R over a cosine-weighted grid
   of directions); beyond the sphere's reach it is ``1 - (s / D)^3``, D the distance to the centre.
 
-bench/ibao_study.py measures the same profiles on Embree references; docs/TUNING.md ("IBAO
+studies/ibao_study.py measures the same profiles on Embree references; docs/TUNING.md ("IBAO
 estimator study") has the figures the tolerances below come from.
 """
 
@@ -115,7 +115,7 @@ def crease_errors(ao, a, mask):
 
 
 # The defaults' binned errors on this view are -0.02 .. +0.04 (floor) and +0.01 .. +0.04 (wall) from
-# 0.1 R to R; on the Embree floor-wall view of bench/ibao_study.py -0.045 .. +0.03 (docs/TUNING.md,
+# 0.1 R to R; on the Embree floor-wall view of studies/ibao_study.py -0.045 .. +0.03 (docs/TUNING.md,
 # "IBAO estimator study").  The paper's variant is off by +0.10 here and by up to +0.14 there (its
 # half-sized form factor and its 32-pixel cap), so 0.06 passes the one and fails the other, with
 # 0.015 to spare for the pattern's rounding against this coarser 160 x 120 view.

@@ -187,9 +187,21 @@ def test_the_suite_command_line_prints_both_sets(tmp_path, capsys):
     assert len(json.loads(out.read_text())["rows"]) == len(qs.METHODS) * len(qs.RADII)
 
 
+def _study(name: str):
+    """A module of studies/ (research scripts beside the package, not installed), loaded from this checkout."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "studies" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(f"studies_{name}", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def test_tune_runs_on_the_suite_at_a_tiny_size(tmp_path, capsys):
-    """bench/tune.py's command line, end to end on one procedural scene (structure only)."""
-    from ibao_cl.bench import tune
+    """studies/tune.py's command line, end to end on one procedural scene (structure only)."""
+    tune = _study("tune")
 
     out = tmp_path / "tune.json"
     tune.main(["--scenes", "crease", "--size", "24x14", "--rays", str(RAYS), "--cache", str(tmp_path / "cache"),

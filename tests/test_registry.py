@@ -13,7 +13,7 @@ from ibao_cl.errors import InputError, InputTypeError
 CAMERA = ibao_cl.Camera.from_fov(20, 12, 60.0)
 DEPTH = (2.0 + 0.1 * np.arange(20)[None, :] + np.zeros((12, 1))).astype(np.float32)
 #: The public function's own arguments, not the method's keywords.
-CALL_ARGUMENTS = ("depth", "camera", "normals", "device")
+CALL_ARGUMENTS = ("depth", "camera", "normals", "device", "guard")
 #: A value other than the default for keywords of every method (each method takes those it has).
 OTHER_VALUES = {"radius": 0.7, "samples": 8, "power": 2.0, "tile": 2, "blur_radius": 1, "depth_tolerance": 0.2,
                 "max_radius_px": 40.0, "strength": 0.5, "falloff": 0.5, "seed": 7, "intensity": 1.0}

@@ -3,8 +3,9 @@
 Methods (each returns ambient accessibility, float32 (H, W) in [0, 1]):
 :func:`ssao` (traditional, with :func:`bilateral` denoising), :func:`ibao`
 (Sajko & Mihajlovic's image-based AO), and the horizon-based methods it is
-compared with, :func:`hbao`, :func:`gtao` and :func:`vbao`.  All of them are
-registered in :mod:`ibao_cl.methods`.  Conventions: docs/CONVENTIONS.md.
+compared with, :func:`hbao`, :func:`gtao` and :func:`vbao`; :func:`ssrt`, a
+ray march of the depth buffer, is the limit of what one depth layer allows.
+All of them are registered in :mod:`ibao_cl.methods`.  Conventions: docs/CONVENTIONS.md.
 """
 
 from .bilateral import bilateral
@@ -18,6 +19,7 @@ from .errors import DeviceError, IbaoError, InputError, InputTypeError, KernelBu
 from .runtime import Runtime, devices, get_runtime
 from .dataset import map_frames
 from .ssao import ssao
+from .ssrt import ssrt
 from .vbao import vbao
 
 __version__ = "0.1.0"
@@ -39,7 +41,7 @@ def __getattr__(name: str):
 
 __all__ = [
     "Camera", "look_at", "linearize_depth", "range_to_depth",
-    "ssao", "bilateral", "ibao", "hbao", "gtao", "vbao", "profile", "profile_path", "render_gbuffer", "reference_ao",
+    "ssao", "bilateral", "ibao", "hbao", "gtao", "vbao", "ssrt", "profile", "profile_path", "render_gbuffer", "reference_ao",
     "devices", "Runtime", "get_runtime", "map_frames",
     "IbaoError", "InputError", "InputTypeError", "ResourceError", "DeviceError", "NoDeviceError", "KernelBuildError",
 ]

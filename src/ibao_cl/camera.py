@@ -129,6 +129,26 @@ class Camera:
             kind="orthographic",
         )
 
+    def with_guard_band(self, fraction: float) -> tuple[Camera, tuple[int, int]]:
+        """This view with a guard band: ``fraction`` of each side more pixels beyond every edge.
+
+        Returns ``(wide, (gy, gx))`` with ``gy = round(fraction * height)``,
+        ``gx = round(fraction * width)``: ``wide`` is ``(H + 2 gy, W + 2 gx)``
+        pixels at the same focal length, its principal point moved by
+        ``(gx, gy)``, so its pixel ``(i + gy, j + gx)`` is this camera's pixel
+        ``(i, j)``.  Render the G-buffer with ``wide`` and pass
+        ``guard=(gy, gx)`` to a method: the result is this view's size, its
+        edge pixels sampled with the occluders just outside the view.
+        ``fraction`` is in [0, 1].
+        """
+        number = isinstance(fraction, numbers.Real) and not isinstance(fraction, (bool, np.bool_))
+        if not number or not 0.0 <= float(fraction) <= 1.0:
+            raise InputError(f"guard band fraction must be a number in [0, 1] (of each image side), got {fraction!r}")
+        gy, gx = round(float(fraction) * self.height), round(float(fraction) * self.width)
+        wide = Camera(self.width + 2 * gx, self.height + 2 * gy, self.fx, self.fy, self.cx + gx, self.cy + gy,
+                      kind=self.kind)
+        return wide, (gy, gx)
+
     @property
     def shape(self) -> tuple[int, int]:
         """Image shape ``(height, width)`` as NumPy orders it."""

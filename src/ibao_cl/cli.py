@@ -291,6 +291,12 @@ def _check_memory(what: str, needed: int) -> None:
     check_memory(what, needed)
 
 
+def _banded(size, fraction: float) -> tuple[int, int]:
+    """``(width, height)`` of a view of ``size`` with a guard band of ``fraction`` (Camera.with_guard_band)."""
+    width, height = size
+    return width + 2 * round(fraction * width), height + 2 * round(fraction * height)
+
+
 def _image_bytes(size, rays: int | None, images: int = 1) -> int:
     """Host bytes of a G-buffer (and a reference of ``rays``) at ``size`` and ``images`` AO images."""
     from .memory import gbuffer_bytes, reference_bytes
@@ -330,6 +336,22 @@ def _fov(text: str) -> float:
     return value
 
 
+def _add_guard_option(p, what: str) -> None:
+    p.add_argument("--guard-band", type=_fraction, default=0.0, metavar="F",
+                   help=f"render the G-buffer wider by F of each side at the same focal length; the methods sample "
+                        f"the band as occluders, {what} the view itself (default 0: no band; 0.15 measured best)")
+
+
+def _fraction(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a fraction between 0 and 1, got {text!r}") from None
+    if not 0.0 <= value <= 1.0:
+        raise argparse.ArgumentTypeError(f"expected a fraction between 0 and 1, got {text!r}")
+    return value
+
+
 def _add_device_option(p) -> None:
     p.add_argument("--device", default=None,
                    help="OpenCL device by name substring (default: $IBAO_CL_DEVICE, else a GPU, else PoCL)")
@@ -349,22 +371,25 @@ def _cmd_render(args) -> int:
     """AO of a scene view with one method (or the ray-traced reference) to an image file; its depth to another."""
     width, height = args.size
     rays = args.rays if args.out and args.method == "reference" else None
-    _check_memory(f"render of {width}x{height}" + (f" with {rays} rays" if rays else ""), _image_bytes(args.size, rays))
+    banded = _banded(args.size, args.guard_band)
+    _check_memory(f"render of {width}x{height}" + (f" with {rays} rays" if rays else ""), _image_bytes(banded, rays))
     _check_render_outputs(args)
     if args.out and rays is None:
-        _check_device(args, args.size)
+        _check_device(args, banded)
     from .gbuffer import render_gbuffer
     from .io import write_image
 
     scene = _scene(args)
     camera = scene.camera(width, height)
-    gb = render_gbuffer(scene.mesh, camera, scene.pose)
+    wide, guard = camera.with_guard_band(args.guard_band)
+    wide_gb = render_gbuffer(scene.mesh, wide, scene.pose)
+    gb = wide_gb.cropped(guard, camera)
     if args.depth_out:
         write_image(args.depth_out, gb.depth)
         print(f"{args.depth_out}: linear view depth of {scene.name}, {width}x{height} "
               f"(for apply: --fov {_num(scene.fov_y_deg)})")
     if args.out:
-        write_image(args.out, _render_ao(args, scene, camera, gb))
+        write_image(args.out, _render_ao(args, scene, camera, gb, wide_gb, guard))
         print(f"{args.out}: {args.method} of {scene.name}, {width}x{height}, radius {_num(scene.radius)}, "
               f"fov {_num(scene.fov_y_deg)}")
     return 0
@@ -381,10 +406,11 @@ def _check_render_outputs(args) -> None:
         _check_output_file(args.depth_out, DEPTH_FORMATS, "--depth-out")
 
 
-def _render_ao(args, scene, camera, gb):
+def _render_ao(args, scene, camera, gb, wide_gb, guard):
+    """The view's AO: a method on the guard-banded G-buffer ``wide_gb`` (cropped by ``guard``), or ray traced."""
     if args.method != "reference":
-        return registry.method(args.method).run(gb.depth, camera, gb.normals, radius=scene.radius, samples=args.samples,
-                                       device=args.device)
+        return registry.method(args.method).run(wide_gb.depth, wide_gb.camera, wide_gb.normals, radius=scene.radius,
+                                                samples=args.samples, device=args.device, guard=guard)
     from .reference import reference_ao
 
     progress = _Progress("reference AO", unit="px")
@@ -543,14 +569,16 @@ def _cmd_compare(args) -> int:
         raise UsageError(f"--time-repeats must be 0 (no timing) or more, got {args.time_repeats}")
     width, height = args.size
     _check_memory(f"compare at {width}x{height} with {args.rays} rays",
-                  _image_bytes(args.size, args.rays, images=len(methods) * len(args.samples) + 1))
-    _check_device(args, args.size)
+                  _image_bytes(_banded(args.size, args.guard_band), args.rays,
+                               images=len(methods) * len(args.samples) + 1))
+    _check_device(args, _banded(args.size, args.guard_band))
     from .quality import contact_sheet, evaluate, figures_table, pareto_chart
 
     scene = _scene(args)
     progress = _Progress("reference AO", unit="px")
     evaluation = evaluate(scene, size=args.size, methods=methods, samples=args.samples, rays=args.rays,
-                          device=args.device, progress=progress.callback, time_repeats=args.time_repeats)
+                          device=args.device, progress=progress.callback, time_repeats=args.time_repeats,
+                          guard_band=args.guard_band)
     progress.close()
     sheet_samples = 16 if 16 in args.samples else args.samples[0]
     title = f"{scene.name}, {width}x{height}, R = {_num(scene.radius)}, {sheet_samples} samples"
@@ -720,7 +748,7 @@ def _bench_suite(args, bench):
                              f"choose from {', '.join(METHODS)}")
     custom = args.scene != suite.scene or args.eye is not None or args.up is not None or args.radius is not None
     suite = suite.with_overrides(size=args.size, samples=tuple(args.samples) if args.samples else None,
-                                 methods=methods, repeats=args.repeats)
+                                 methods=methods, repeats=args.repeats, guard_band=args.guard_band or None)
     _check_bench_size(suite, path_frames=0)  # at once, before a scene is built
     return suite.with_overrides(scene=_scene(args)) if custom else suite
 
@@ -755,6 +783,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--depth-out", default=None,
                    help="also write the linear view depth (+inf: no surface) here: .exr, .tif, .pfm or .npy; "
                         "'apply' takes it with the --fov render prints")
+    _add_guard_option(p, "--out and --depth-out are")
     _add_device_option(p)
     p.set_defaults(run=_cmd_render)
 
@@ -804,12 +833,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--time-repeats", type=int, default=5,
                    help="device-time runs per point for the quality-against-time chart <out>-pareto.png "
                         "(median; default 5, 0 for no timing)")
+    _add_guard_option(p, "the figures and the sheet are of")
     _add_device_option(p)
     p.set_defaults(run=_cmd_compare)
 
     p = sub.add_parser("profile", help="GPU cache-model reports per depth bin and swings along the path")
     _add_scene_options(p, size="640x360", up=True)
-    main_kernels = ",".join(dict.fromkeys(m.main for m in METHODS.values()))
+    main_kernels = ",".join(dict.fromkeys(m.main for m in METHODS.values() if not m.reference))
     p.add_argument("--methods", default=main_kernels,
                    help=f"comma-separated kernels, of {', '.join(KERNELS)} (default: each method's main kernel, "
                         f"{main_kernels})")
@@ -833,13 +863,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--radius", type=_positive, default=None, help="AO radius in world units (default: the scene's)")
     p.add_argument("--size", type=_size, default=None, help="WxH (default 1280x720; 320x180 with --quick)")
     p.add_argument("--samples", type=_int_list, default=None, help="sample counts (default 4,8,16,32,64)")
-    p.add_argument("--methods", default=None, help=f"comma-separated, of {', '.join(METHODS)} (default: all)")
+    p.add_argument("--methods", default=None,
+                   help=f"comma-separated, of {', '.join(METHODS)} (default: all but the reference "
+                        f"{', '.join(n for n, m in METHODS.items() if m.reference)})")
     p.add_argument("--repeats", type=_count, default=None, help="timed rounds (default 10; 5 with --quick)")
     p.add_argument("--profile", action="store_true",
                    help="also simulate the path's cache misses and every point's memory traffic, all passes "
                         "summed, for a chart of quality against traffic (HD 3870 model; minutes at 1280x720)")
     p.add_argument("--out", default="bench-out",
                    help="folder for bench.json and bench.png (default bench-out; removed on failure if this made it)")
+    _add_guard_option(p, "its quality figures are of")
     _add_device_option(p)
     p.set_defaults(run=_cmd_bench)
     return parser

@@ -36,7 +36,7 @@ EXTRA_HINT = 'pip install "ibao_cl[dask]"  (dask[array] and distributed)'
 #: Frames per task of a file job on a cluster (consecutive frames pipeline on the worker's device).
 FRAMES_PER_TASK = 4
 
-__all__ = ["map_frames", "ibao", "ssao", "hbao", "gtao", "vbao", "run_file_job", "cluster_client", "EXTRA_HINT"]
+__all__ = ["map_frames", "ibao", "ssao", "hbao", "gtao", "vbao", "ssrt", "run_file_job", "cluster_client", "EXTRA_HINT"]
 
 
 def _require(module: str):
@@ -152,6 +152,7 @@ ssao = _method_function("ssao")
 hbao = _method_function("hbao")
 gtao = _method_function("gtao")
 vbao = _method_function("vbao")
+ssrt = _method_function("ssrt")
 
 
 # ---- the file job on a cluster ------------------------------------------------------------------

@@ -74,6 +74,24 @@ class GBuffer:
     def shape(self) -> tuple[int, int]:
         return self.depth.shape
 
+    def cropped(self, guard: tuple[int, int], camera: Camera) -> GBuffer:
+        """The inner part of a guard-banded G-buffer: ``guard=(gy, gx)`` rows and columns off each edge.
+
+        ``camera`` is the view without the band (``camera.with_guard_band``
+        made this G-buffer's); every array keeps the same per-pixel values.
+        """
+        gy, gx = guard
+        if (gy, gx) == (0, 0) and camera == self.camera:
+            return self
+        if camera.shape != (self.shape[0] - 2 * gy, self.shape[1] - 2 * gx):
+            raise InputError(f"cropping a {self.shape} G-buffer by guard {guard} gives "
+                             f"{(self.shape[0] - 2 * gy, self.shape[1] - 2 * gx)}, camera expects {camera.shape}")
+        inner = (slice(gy, self.shape[0] - gy), slice(gx, self.shape[1] - gx))
+        arrays = {name: np.ascontiguousarray(getattr(self, name)[inner])
+                  for name in ("depth", "normals", "positions", "world_positions", "world_normals", "mask",
+                               "triangle")}
+        return GBuffer(**arrays, camera=camera, pose=self.pose)
+
 
 class Tracer:
     """An Embree scene of one mesh plus the float64 triangle data to refine hits.

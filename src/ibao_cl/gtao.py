@@ -213,6 +213,7 @@ def gtao(
     depth_tolerance: float = BLUR_DEPTH_TOLERANCE,
     tile: int = 4,
     device=None,
+    guard: tuple[int, int] = (0, 0),
 ) -> np.ndarray:
     """Ground-truth-based ambient occlusion (GTAO) of a depth map, as Intel's XeGTAO computes it.
 
@@ -278,6 +279,9 @@ def gtao(
     device : str, pyopencl.Device or Runtime, optional
         OpenCL device by name substring (``$IBAO_CL_DEVICE``; default: a GPU,
         else PoCL's CPU device).
+    guard : (int, int)
+        ``(gy, gx)``: the outer rows and columns sampled as occluders but not
+        returned, a guard band (see :func:`ibao_cl.ssao`).
 
     Returns
     -------
@@ -295,4 +299,4 @@ def gtao(
     sampling = GTAOParams.check(radius=radius, samples=samples, steps=steps, falloff=falloff,
                                 thin_occluders=thin_occluders, power=power, tile=tile)
     params = Filtered.check(sampling, blur=blur, blur_radius=blur_radius, depth_tolerance=depth_tolerance)
-    return run(enqueue_gtao_method, params, depth, camera, normals, device=device, tag="gtao")
+    return run(enqueue_gtao_method, params, depth, camera, normals, device=device, guard=guard, tag="gtao")

@@ -169,6 +169,7 @@ def hbao(
     tile: int = 4,
     seed: int = DEFAULT_SEED,
     device=None,
+    guard: tuple[int, int] = (0, 0),
 ) -> np.ndarray:
     """Horizon-based ambient occlusion of a depth map (Bavoil, Sainz & Dimitrov 2008).
 
@@ -238,6 +239,9 @@ def hbao(
     device : str, pyopencl.Device or Runtime, optional
         OpenCL device by name substring (``$IBAO_CL_DEVICE``; default: a GPU,
         else PoCL's CPU device).
+    guard : (int, int)
+        ``(gy, gx)``: the outer rows and columns sampled as occluders but not
+        returned, a guard band (see :func:`ibao_cl.ssao`).
 
     Returns
     -------
@@ -254,4 +258,4 @@ def hbao(
     sampling = HBAOParams.check(radius=radius, samples=samples, directions=directions, bias=bias, falloff=falloff,
                                 strength=strength, tile=tile, seed=seed, power=power)
     params = Filtered.check(sampling, blur=blur, blur_radius=blur_radius, depth_tolerance=depth_tolerance)
-    return run(enqueue_hbao_method, params, depth, camera, normals, device=device, tag="hbao")
+    return run(enqueue_hbao_method, params, depth, camera, normals, device=device, guard=guard, tag="hbao")

@@ -483,6 +483,7 @@ def ibao(
     power: float = POWER,
     mip_levels: int = MIP_LEVELS,
     device=None,
+    guard: tuple[int, int] = (0, 0),
 ) -> np.ndarray:
     """Image-based ambient occlusion of a depth map (Sajko & Mihajlovic, section V).
 
@@ -579,6 +580,9 @@ def ibao(
     device : str, pyopencl.Device or Runtime, optional
         OpenCL device by name substring (``$IBAO_CL_DEVICE``; default: a GPU,
         else PoCL's CPU device).
+    guard : (int, int)
+        ``(gy, gx)``: the outer rows and columns sampled as occluders but not
+        returned, a guard band (see :func:`ibao_cl.ssao`).
 
     Returns
     -------
@@ -597,4 +601,4 @@ def ibao(
         strength=strength, emitter=emitter, combine=combine, form_factor=form_factor, pattern=pattern,
         power=power, mip_levels=mip_levels,
     )
-    return run(enqueue_ibao_method, params, depth, camera, normals, device=device, tag="ibao")
+    return run(enqueue_ibao_method, params, depth, camera, normals, device=device, guard=guard, tag="ibao")

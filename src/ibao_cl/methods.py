@@ -30,6 +30,7 @@ from .errors import InputError, InputTypeError
 from .frame import RECONSTRUCT_TRACE_STRIDE, DeviceFrame, enqueue_normals
 from .gtao import GTAOParams, enqueue_gtao, enqueue_gtao_method, gtao, gtao_trace_stride
 from .hbao import HBAOParams, enqueue_hbao, enqueue_hbao_method, hbao, hbao_trace_stride
+from .ssrt import SSRTParams, enqueue_ssrt, enqueue_ssrt_method, ssrt, ssrt_trace_stride
 from .ibao import (DEINTERLEAVE_AXES, DEINTERLEAVE_TRACE_STRIDE, MAX_MIP_LEVELS, MIP_TRACE_STRIDE,
                    SURFELS_TRACE_STRIDE, IBAOParams, enqueue_deinterleave_pass, enqueue_ibao, enqueue_ibao_method,
                    enqueue_surfel_mip, enqueue_surfels, ibao, ibao_trace_stride, mip_layout, mip_shapes,
@@ -92,6 +93,10 @@ class Method:
     #: of ``enqueue``, in order, each with the keywords that pick its launch (IBAO's ``mip_level``); None:
     #: one pass per kernel of ``kernels``.
     passes: Callable[[Any], list] | None = None
+    #: A reference method (``ssrt``, the ray-march limit): slow and exact about what it assumes; it runs at its
+    #: own rays and steps whatever sample count a comparison is at (``samples`` is dropped), and the bench's
+    #: timed sweep and the profiler's defaults leave it out.
+    reference: bool = False
 
     def passes_of(self, keywords: dict) -> list[tuple[str, dict]]:
         """``(kernel, extra keywords)`` of every pass a call with ``keywords`` runs, in order."""
@@ -101,6 +106,8 @@ class Method:
 
     def params(self, keywords: dict):
         """The checked parameters of ``keywords`` (the method's fixed ones may not be given)."""
+        if self.reference:
+            keywords = {k: v for k, v in keywords.items() if k != "samples"}
         fixed = set(keywords) & set(self.fixed)
         if fixed:
             raise InputTypeError(f"method {self.name!r} fixes {', '.join(f'{k}={self.fixed[k]!r}' for k in fixed)}")
@@ -117,6 +124,8 @@ class Method:
 
     def run(self, depth, camera, normals=None, **keywords) -> np.ndarray:
         """The AO of one depth map: the public function with this method's fixed keywords."""
+        if self.reference:
+            keywords = {k: v for k, v in keywords.items() if k != "samples"}
         return self.function(depth, camera, normals=normals, **keywords, **self.fixed)
 
 
@@ -361,6 +370,17 @@ register(
     _ibao_kernel(False),
     _ibao_kernel(True),
     *(_deinterleave_kernel(axis) for axis in DEINTERLEAVE_AXES),
+)
+
+# The ray-march limit (a reference method): cosine-weighted rays marched through the depth buffer.
+register(
+    Method("ssrt", "SSRT (ray-march limit)", ssrt, ("ssrt",), "ssrt",
+           lambda keywords: SSRTParams.check(**pick(keywords, keywords_of(SSRTParams.check), ignored=())),
+           enqueue_ssrt_method, keywords_of(SSRTParams.check), div_sqrt_per_sample=1.0, reference=True),
+    Kernel("ssrt", (4, 4, 4), lambda keywords: SSRTParams.check(**pick(keywords, keywords_of(SSRTParams.check))),
+           ssrt_trace_stride,
+           lambda frame, p, state, out, trace, wait_for: enqueue_ssrt(frame, p, out, trace=trace,
+                                                                      wait_for=wait_for)),
 )
 
 # The normal reconstruction every method's frame runs when no normals are given.

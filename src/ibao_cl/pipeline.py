@@ -18,6 +18,7 @@ from typing import Callable, Protocol
 import numpy as np
 
 from .camera import Camera
+from .errors import InputError, InputTypeError
 from .frame import DeviceFrame, upload_frame
 
 #: ``enqueue(frame, params, out)``: enqueue a method's passes on a resident frame into device buffer ``out``
@@ -47,13 +48,43 @@ def defaults_of(check: Callable) -> dict:
     return {name: p.default for name, p in inspect.signature(check).parameters.items() if p.kind is p.KEYWORD_ONLY}
 
 
-def run(enqueue: Enqueue, params, depth, camera: Camera, normals=None, *, device=None, tag: str) -> np.ndarray:
+def check_guard(guard, shape: tuple[int, int]) -> tuple[int, int]:
+    """``guard=(gy, gx)``: the rows and columns at each edge of an ``(H, W)`` input that are not returned.
+
+    Both non-negative integers with ``2 gy < H`` and ``2 gx < W`` (at least one pixel is returned).
+    """
+    if isinstance(guard, (str, bytes)) or not hasattr(guard, "__len__") or len(guard) != 2:
+        raise InputTypeError(f"guard must be (rows, columns), two non-negative integers, got {guard!r}")
+    for name, value, side in (("rows", guard[0], shape[0]), ("columns", guard[1], shape[1])):
+        if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+            raise InputTypeError(f"guard {name} must be a non-negative integer, got {value!r}")
+        if value < 0 or 2 * value >= side:
+            raise InputError(f"guard {name} must be in [0, {(side - 1) // 2}] for an input {side} pixels "
+                             f"{'high' if name == 'rows' else 'wide'} (2 x guard < side), got {int(value)}")
+    return int(guard[0]), int(guard[1])
+
+
+def crop_guard(image: np.ndarray, guard: tuple[int, int]) -> np.ndarray:
+    """The inner ``(H - 2 gy, W - 2 gx)`` part of ``image`` (a copy; ``image`` itself for no guard)."""
+    gy, gx = guard
+    if gy == 0 and gx == 0:
+        return image
+    height, width = image.shape[:2]
+    return np.ascontiguousarray(image[gy:height - gy, gx:width - gx])
+
+
+def run(enqueue: Enqueue, params, depth, camera: Camera, normals=None, *, device=None, guard=(0, 0),
+        tag: str) -> np.ndarray:
     """A method's public call: upload the view, enqueue the method's passes, download the AO.
 
-    ``tag`` names the call's pooled output buffer (``"<tag>:out"``).
+    ``guard=(gy, gx)``: the outer ``gy`` rows and ``gx`` columns are sampled as
+    occluders but not returned (:func:`check_guard`); the result is the inner
+    crop of the full image, bit for bit.  ``tag`` names the call's pooled
+    output buffer (``"<tag>:out"``).
     """
     frame = upload_frame(depth, camera, normals, device=device)
+    guard = check_guard(guard, camera.shape)
     rt = frame.runtime
     out = rt.buffer(f"{tag}:out", frame.shape.padded_pixels * 4)
     events = enqueue(frame, params, out)
-    return rt.download_image(out, frame.shape, wait_for=events[-1:])
+    return crop_guard(rt.download_image(out, frame.shape, wait_for=events[-1:]), guard)

@@ -7,7 +7,7 @@ import os
 
 #: Markers dealt to the registry's names in order (with tab20's colours: a filtered method and its raw pass
 #: are one hue, dark and light).
-MARKERS = ("o", "s", "^", "v", "D", "P", "X", "*", "h", "<", ">", "p", "d", "H", "8", "+")
+MARKERS = ("o", "s", "^", "v", "D", "P", "X", "*", "h", "<", ">", "p", "d", "H", "8", "+", "x", "1", "2", "3")
 
 
 def pyplot():

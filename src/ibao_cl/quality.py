@@ -70,7 +70,7 @@ class Evaluation:
 
 def evaluate(scene, *, size=(640, 360), methods=("ssao-raw", "ssao", "ibao"), samples=(16,), radius=None,
              rays: int = 256, pose=None, device=None, cache=None, progress=False,
-             time_repeats: int = 0) -> Evaluation:
+             time_repeats: int = 0, guard_band: float = 0.0) -> Evaluation:
     """Score each method at each sample count against the reference on one view of ``scene``.
 
     Parameters
@@ -93,11 +93,18 @@ def evaluate(scene, *, size=(640, 360), methods=("ssao-raw", "ssao", "ibao"), sa
         With ``> 0``, each figure also gets ``device_ms``: the median device
         time of the method's passes on the resident frame (OpenCL events,
         after one warm-up run), over this many runs.
+    guard_band : float
+        Fraction of each image side rendered beyond every edge and sampled
+        as occluders (:meth:`ibao_cl.Camera.with_guard_band`); the images,
+        the reference and the figures are of the view itself.  Timings are
+        of the wider frame.
     """
     radius = scene.radius if radius is None else float(radius)
     pose = scene.pose if pose is None else pose
     camera = scene.camera(*size)
-    gb = render_gbuffer(scene.mesh, camera, pose)
+    wide, guard = camera.with_guard_band(guard_band)
+    wide_gb = render_gbuffer(scene.mesh, wide, pose)
+    gb = wide_gb.cropped(guard, camera)
     reference = cached_reference(scene.mesh, camera, pose, radius=radius, rays=rays, gbuffer=gb, cache=cache,
                                  progress=progress)
     valid = np.isfinite(gb.depth)
@@ -105,11 +112,12 @@ def evaluate(scene, *, size=(640, 360), methods=("ssao-raw", "ssao", "ibao"), sa
     for name in methods:
         m = lookup_method(name)
         for n in samples:
-            ao = m.run(gb.depth, camera, gb.normals, radius=radius, samples=int(n), device=device)
+            ao = m.run(wide_gb.depth, wide, wide_gb.normals, radius=radius, samples=int(n), device=device,
+                       guard=guard)
             images[(m.name, int(n))] = ao
             figure = {"method": m.name, "samples": int(n), **metrics.compare(ao, reference, valid=valid)}
             if time_repeats > 0:
-                figure["device_ms"] = _device_ms(m, gb, camera, radius, int(n), device, time_repeats)
+                figure["device_ms"] = _device_ms(m, wide_gb, wide, radius, int(n), device, time_repeats)
             figures.append(figure)
     return Evaluation(camera, gb, reference, images, figures)
 

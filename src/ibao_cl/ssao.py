@@ -154,6 +154,7 @@ def ssao(
     tile: int = TILE,
     seed: int = DEFAULT_SEED,
     device=None,
+    guard: tuple[int, int] = (0, 0),
 ) -> np.ndarray:
     """Traditional screen-space ambient occlusion of a depth map (section IV).
 
@@ -214,6 +215,13 @@ def ssao(
     device : str, pyopencl.Device or Runtime, optional
         OpenCL device by name substring (``$IBAO_CL_DEVICE``; default: a GPU,
         else PoCL's CPU device).
+    guard : (int, int)
+        ``(gy, gx)``: the outer ``gy`` rows and ``gx`` columns of the input
+        are sampled as occluders but not returned -- a guard band that gives
+        the pixels near the edges the occluders just outside the view.  The
+        result is ``(H - 2 gy, W - 2 gx)``, the inner crop of the full
+        image bit for bit (:func:`ibao_cl.Camera.with_guard_band` makes the
+        wider camera).
 
     Returns
     -------
@@ -229,4 +237,4 @@ def ssao(
     sampling = SSAOParams.check(radius=radius, samples=samples, bias=bias, intensity=intensity, power=power,
                                 tile=tile, seed=seed)
     params = Filtered.check(sampling, blur=blur, blur_radius=blur_radius, depth_tolerance=depth_tolerance)
-    return run(enqueue_ssao_method, params, depth, camera, normals, device=device, tag="ssao")
+    return run(enqueue_ssao_method, params, depth, camera, normals, device=device, guard=guard, tag="ssao")

@@ -94,6 +94,7 @@ def vbao(
     depth_tolerance: float = BLUR_DEPTH_TOLERANCE,
     tile: int = 4,
     device=None,
+    guard: tuple[int, int] = (0, 0),
 ) -> np.ndarray:
     """Ambient occlusion with a visibility bitmask (VBAO): GTAO that lets light pass behind thin objects.
 
@@ -148,6 +149,9 @@ def vbao(
         Side of the noise tile in pixels.
     device : str, pyopencl.Device or Runtime, optional
         OpenCL device by name substring.
+    guard : (int, int)
+        ``(gy, gx)``: the outer rows and columns sampled as occluders but not
+        returned, a guard band (see :func:`ibao_cl.ssao`).
 
     Returns
     -------
@@ -164,4 +168,4 @@ def vbao(
     sampling = VBAOParams.check(radius=radius, samples=samples, thickness=thickness, steps=steps, falloff=falloff,
                                 power=power, tile=tile)
     params = Filtered.check(sampling, blur=blur, blur_radius=blur_radius, depth_tolerance=depth_tolerance)
-    return run(enqueue_vbao_method, params, depth, camera, normals, device=device, tag="vbao")
+    return run(enqueue_vbao_method, params, depth, camera, normals, device=device, guard=guard, tag="vbao")

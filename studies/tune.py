@@ -37,7 +37,7 @@ or ``$IBAO_CL_SHARED``, a folder whose ``scenes/`` holds the meshes (see
 bench/quality_suite.py), and are skipped with a message without it)::
 
     export POCL_CACHE_DIR=/tmp/pocl-tune
-    python bench/tune.py [--shared DIR] [--cache DIR] [--out out/tune.json] [--png DIR]
+    python studies/tune.py [--shared DIR] [--cache DIR] [--out out/tune.json] [--png DIR]
                          [--radius 1] [--check 0.5 ...] [--size 320x180] [--rays 1024]
                          [--scenes nave,sponza,...] [--device pocl]
 """

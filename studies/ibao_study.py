@@ -2,7 +2,7 @@
 
 Run from the repository root::
 
-    python bench/ibao_study.py [--part estimator|pattern|suite|tune|report|timing|all]
+    python studies/ibao_study.py [--part estimator|pattern|suite|tune|report|timing|all]
                                [--out bench-out/ibao-study]
 
 A study, not a test: it prints the tables of docs/TUNING.md, section "IBAO
@@ -71,7 +71,7 @@ import numpy as np
 import trimesh
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "bench"))
+sys.path.insert(0, str(ROOT / "bench"))  # quality_suite, as a script beside the package's copy
 
 import ibao_cl  # noqa: E402
 from ibao_cl import metrics  # noqa: E402
@@ -495,7 +495,7 @@ PAPER = PAPER_VARIANT
 BIG = 1000.0  # a cap no view here reaches: the whole region R fy / d
 NEW = dict(form="disk", receiver="cos", bias=0.0)
 IL = dict(pattern="interleaved", filter=True)
-#: The library's defaults after this study, in NumPy (bench/ibao_study.py --part tune chose them).
+#: The library's defaults after this study, in NumPy (studies/ibao_study.py --part tune chose them).
 FINAL = Variant(label="final: disk, cos receiver (bias 0.15), interleaved + filter, cap 128, s 0.7, power 1.5",
                 max_radius_px=128.0, form="disk", receiver="cos", bias=0.15, strength=0.7, power=1.5, **IL)
 ESTIMATOR_STEPS = [

@@ -4,7 +4,7 @@ Run from the repository root (the real scenes need ``--shared DIR`` or ``$IBAO_C
 folder whose ``scenes/`` holds the meshes, see bench/quality_suite.py)::
 
     export POCL_CACHE_DIR=/tmp/pocl-power
-    python bench/power_study.py [--shared DIR] [--cache DIR] [--out power.json]
+    python studies/power_study.py [--shared DIR] [--cache DIR] [--out power.json]
 
 What it does (docs/TUNING.md, "Final power for SSAO and HBAO"):
 

@@ -2,8 +2,8 @@
 
 The version table of docs/PERFORMANCE.md comes from this script::
 
-    python bench/versions.py b592317 91b95f8 db7356c 980bfc0 2ebe42b fa1d60a HEAD --passes 2
-    python bench/versions.py HEAD --lanes 1      # the plain GPU-style kernels on PoCL
+    python studies/versions.py b592317 91b95f8 db7356c 980bfc0 2ebe42b fa1d60a HEAD --passes 2
+    python studies/versions.py HEAD --lanes 1      # the plain GPU-style kernels on PoCL
 
 Each commit is checked out into a temporary git worktree and measured in its
 own process (the package of that commit on ``PYTHONPATH``), on the same
