@@ -17,6 +17,7 @@ import hashlib
 import importlib.resources
 import os
 import re
+import sys
 import threading
 import warnings
 from dataclasses import dataclass
@@ -95,7 +96,48 @@ class DeviceInfo:
         return f"{self.platform}{alias} / {self.name}".lower()
 
 
+#: Intel's OpenCL CPU runtime as a wheel (``pip install "ibao_cl[intel]"``): its library lands in the
+#: environment's ``lib/``, but the ICD file it ships names a build-time placeholder path, so the ICD loader
+#: never finds it.  ``OCL_ICD_FILENAMES`` (ocl-icd, the loader pyopencl's wheels carry) loads a library in
+#: addition to the vendors folder's.
+INTEL_WHEEL_LIBRARY = "libintelocl.so"
+INTEL_WHEEL_ICDS = ("intel-cpu.icd",)
+
+
+def wheel_icd_libraries(prefix: str | None = None) -> list[str]:
+    """OpenCL libraries installed as wheels under ``prefix`` (default ``sys.prefix``) that their own ICD
+    files do not reach: today Intel's CPU runtime, when its ``intel-cpu.icd`` names a missing file."""
+    prefix = sys.prefix if prefix is None else prefix
+    library = os.path.join(prefix, "lib", INTEL_WHEEL_LIBRARY)
+    if not os.path.isfile(library):
+        return []
+    for icd in INTEL_WHEEL_ICDS:
+        try:
+            with open(os.path.join(prefix, "etc", "OpenCL", "vendors", icd), encoding="utf-8") as f:
+                named = f.readline().strip()
+        except OSError:
+            continue
+        if named and os.path.isfile(named):
+            return []  # its ICD file already works
+    return [library]
+
+
+def register_wheel_icds(environ=None) -> None:
+    """Make the wheel-installed runtimes of :func:`wheel_icd_libraries` visible to the ICD loader.
+
+    Sets ``OCL_ICD_FILENAMES`` unless the user set it; it takes effect if no
+    OpenCL platform was listed yet in this process (the loader reads it once).
+    """
+    environ = os.environ if environ is None else environ
+    if environ.get("OCL_ICD_FILENAMES"):
+        return
+    libraries = wheel_icd_libraries()
+    if libraries:
+        environ["OCL_ICD_FILENAMES"] = os.pathsep.join(libraries)
+
+
 def _cl():
+    register_wheel_icds()
     try:
         import pyopencl as cl
     except ImportError as exc:  # pragma: no cover - pyopencl is a hard dependency
