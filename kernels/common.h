@@ -293,7 +293,13 @@ inline Lanes lanes_of_work_item(int width, int height, int pitch) {
 
 /* Store (a, b) per lane as float2 texels: p[store + k] = (a.sk, b.sk). */
 #if LANES == 1
-#define STORE_PAIRS(p, l, a, b) ((p)[(l).store] = (float2)((a), (b)))
+/* One float2 store, written as vstore2 of its two fields: Oclgrind (21.10) reads the float2 literal's
+ * construction as a store of undefined lanes and reports it under --uninitialized. */
+#define STORE_PAIRS(p, l, a, b)                                                  \
+    do {                                                                         \
+        const float pair_[2] = {(a), (b)};                                       \
+        vstore2(vload2(0, pair_), (l).store, (__global float *)(p));             \
+    } while (0)
 #else
 #if LANES == 4
 #define STORE_PAIRS(p, l, a, b)                                        \

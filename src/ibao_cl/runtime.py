@@ -350,11 +350,20 @@ class Runtime:
     def is_pocl(self) -> bool:
         return "portable computing language" in self.info.platform.lower()
 
+    @property
+    def is_oclgrind(self) -> bool:
+        """Whether this is Oclgrind's simulator (a sanitizer, not a device for speed): images are uploaded
+        whole, and programs built unoptimised, so that its checks see what the kernels do."""
+        return "oclgrind" in self.info.platform.lower()
+
     def build_options(self, defines: dict) -> tuple[str, ...]:
         """Compiler options for ``defines`` (``-DNAME=value``), device switches included."""
         base = {"IBAO_POCL_BUILTINS": int(self.is_pocl)}
         merged = {**base, **defines}
-        return tuple(_define(k, merged[k]) for k in sorted(merged))
+        options = tuple(_define(k, merged[k]) for k in sorted(merged))
+        # Oclgrind (21.10) checks the unoptimised kernel: its --uninitialized check stops at the `freeze`
+        # instructions that clang's optimiser emits ("Unsupported instruction: freeze").
+        return options + (("-cl-opt-disable",) if self.is_oclgrind else ())
 
     def program(self, source_name: str, defines: dict | None = None):
         """The built program of ``kernels/<source_name>`` for ``defines`` (cached)."""
@@ -439,6 +448,12 @@ class Runtime:
         channels = 1 if image.ndim == 2 else image.shape[2]
         item = image.itemsize * channels
         buf = self.buffer(tag, shape.pitch * shape.rows * item)
+        if self.is_oclgrind:
+            # Oclgrind (21.10) leaves what a rectangular write wrote marked uninitialised, and its
+            # --uninitialized check then reports every read of the image: write it whole, padding zeroed.
+            padded = np.zeros((shape.rows, shape.pitch) + image.shape[2:], dtype=image.dtype)
+            padded[: shape.height, : shape.width] = image
+            return buf, cl.enqueue_copy(queue or self.queue, buf, padded, is_blocking=False)
         event = cl.enqueue_copy(
             queue or self.queue, buf, image, buffer_origin=(0, 0), host_origin=(0, 0),
             region=(shape.width * item, shape.height), buffer_pitches=(shape.pitch * item,),
