@@ -50,6 +50,22 @@ def test_render_writes_what_the_library_computes(tmp_path, method, capsys):
     assert f"radius {scene.radius:.4g}, fov {scene.fov_y_deg:.4g}" in capsys.readouterr().out
 
 
+def test_render_says_where_a_mesh_files_default_radius_comes_from(tmp_path, capsys):
+    import trimesh
+
+    mesh_file = tmp_path / "box.ply"
+    trimesh.creation.box(extents=(4, 2, 3)).export(mesh_file)
+    out = tmp_path / "ao.exr"
+    argv = ["render", "--scene", str(mesh_file), "--eye", "6,3,6", "--target", "0,0,0", "--size", "32x24",
+            "--samples", "4", "--out", str(out)]
+    assert cli.main(argv) == 0
+    diagonal = float(np.linalg.norm([4, 2, 3]))
+    printed = capsys.readouterr().out
+    assert f"radius {0.02 * diagonal:.4g} (the default: 2% of the mesh's bounding-box diagonal" in printed
+    assert cli.main(argv + ["--radius", "0.3"]) == 0
+    assert "radius 0.3, fov" in capsys.readouterr().out  # given: nothing to explain
+
+
 def test_render_depth_then_apply_end_to_end(tmp_path, capsys):
     """render's depth map goes straight into apply, with the --fov render prints."""
     depth_file, out = tmp_path / "depth.exr", tmp_path / "ao.exr"
@@ -132,6 +148,7 @@ def test_compare_writes_the_sheet_and_the_figures(tmp_path, capsys):
     assert {(f["method"], f["samples"]) for f in data["figures"]} == {
         (m, n) for m in methods.METHODS for n in (4, 8)}
     assert (tmp_path / "sheet-pareto.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (tmp_path / "sheet-8samples.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"  # a sheet per count
     printed = capsys.readouterr().out
     lines = printed.splitlines()
     assert next(line for line in lines if line.startswith("| method |")).endswith("| device ms |")

@@ -141,6 +141,17 @@ def _scene(args):
     return scene
 
 
+def _radius_text(args, scene) -> str:
+    """``radius R`` as the commands print it, saying where a mesh file's default came from."""
+    from . import scenes
+
+    text = f"radius {_num(scene.radius)}"
+    if getattr(args, "radius", None) is None and args.scene not in scenes.names():
+        text += (f" (the default: {scenes.MESH_RADIUS_FRACTION:.0%} of the mesh's bounding-box diagonal; "
+                 f"--radius sets it)")
+    return text
+
+
 def _check_view(eye, target, up) -> None:
     """--eye and --target given together, distinct, and not looking along --up (default +y)."""
     if eye is None or target is None:
@@ -390,7 +401,7 @@ def _cmd_render(args) -> int:
               f"(for apply: --fov {_num(scene.fov_y_deg)})")
     if args.out:
         write_image(args.out, _render_ao(args, scene, camera, gb, wide_gb, guard))
-        print(f"{args.out}: {args.method} of {scene.name}, {width}x{height}, radius {_num(scene.radius)}, "
+        print(f"{args.out}: {args.method} of {scene.name}, {width}x{height}, {_radius_text(args, scene)}, "
               f"fov {_num(scene.fov_y_deg)}")
     return 0
 
@@ -580,9 +591,10 @@ def _cmd_compare(args) -> int:
                           device=args.device, progress=progress.callback, time_repeats=args.time_repeats,
                           guard_band=args.guard_band)
     progress.close()
-    sheet_samples = 16 if 16 in args.samples else args.samples[0]
-    title = f"{scene.name}, {width}x{height}, R = {_num(scene.radius)}, {sheet_samples} samples"
-    contact_sheet(evaluation, args.out, samples=sheet_samples, title=title)
+    sheets = _sheet_paths(args.out, args.samples)
+    for n, path in sheets.items():
+        contact_sheet(evaluation, path, samples=n,
+                      title=f"{scene.name}, {width}x{height}, {_radius_text(args, scene)}, {n} samples")
     chart = None
     if args.time_repeats:
         chart = f"{os.path.splitext(args.out)[0]}-pareto.png"
@@ -592,9 +604,17 @@ def _cmd_compare(args) -> int:
     if args.json:
         _write_json(args.json, {"scene": scene.name, "size": list(args.size), "radius": scene.radius,
                                 "rays": args.rays, "figures": evaluation.figures})
-    print(f"contact sheet: {args.out}" + (f", quality against time: {chart}" if chart else "")
-          + (f", figures: {args.json}" if args.json else ""))
+    print(f"contact sheet{'s' if len(sheets) > 1 else ''}: {', '.join(sheets.values())}"
+          + (f", quality against time: {chart}" if chart else "") + (f", figures: {args.json}" if args.json else ""))
     return 0
+
+
+def _sheet_paths(out: str, samples) -> dict:
+    """``{samples: path}`` of compare's contact sheets: ``out`` for 16 samples (or the first count), and
+    ``<out>-<N>samples.png`` for every other count."""
+    first = 16 if 16 in samples else samples[0]
+    stem = os.path.splitext(out)[0]
+    return {int(n): out if n == first else f"{stem}-{int(n)}samples.png" for n in dict.fromkeys(samples)}
 
 
 def _device_label(device) -> str:
@@ -828,7 +848,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--methods", default=",".join(METHODS), help=f"comma-separated (default: {','.join(METHODS)})")
     p.add_argument("--samples", type=_int_list, default=[16], help="sample counts, e.g. 8,16,32 (default 16)")
     p.add_argument("--rays", type=_count, default=256, help="rays per pixel of the reference (default 256)")
-    p.add_argument("--out", default="compare.png", help="contact sheet, a .png (default compare.png)")
+    p.add_argument("--out", default="compare.png",
+                   help="contact sheet of 16 samples (or the first count), a .png (default compare.png); other "
+                        "counts go to <out>-<N>samples.png")
     p.add_argument("--json", default=None, help="also write the figures as JSON here")
     p.add_argument("--time-repeats", type=int, default=5,
                    help="device-time runs per point for the quality-against-time chart <out>-pareto.png "
@@ -862,7 +884,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--up", type=_vector, default=None, help="the world's up x,y,z (default 0,1,0; 0,0,1 for z-up meshes)")
     p.add_argument("--radius", type=_positive, default=None, help="AO radius in world units (default: the scene's)")
     p.add_argument("--size", type=_size, default=None, help="WxH (default 1280x720; 320x180 with --quick)")
-    p.add_argument("--samples", type=_int_list, default=None, help="sample counts (default 4,8,16,32,64)")
+    p.add_argument("--samples", type=_int_list, default=None,
+                   help="sample counts (default 4,8,16,32,64; 4,8,16,32 with --quick)")
     p.add_argument("--methods", default=None,
                    help=f"comma-separated, of {', '.join(METHODS)} (default: all but the reference "
                         f"{', '.join(n for n, m in METHODS.items() if m.reference)})")

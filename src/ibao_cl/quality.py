@@ -115,22 +115,32 @@ def evaluate(scene, *, size=(640, 360), methods=("ssao-raw", "ssao", "ibao"), sa
             ao = m.run(wide_gb.depth, wide, wide_gb.normals, radius=radius, samples=int(n), device=device,
                        guard=guard)
             images[(m.name, int(n))] = ao
-            figure = {"method": m.name, "samples": int(n), **metrics.compare(ao, reference, valid=valid)}
-            if time_repeats > 0:
-                figure["device_ms"] = _device_ms(m, wide_gb, wide, radius, int(n), device, time_repeats)
-            figures.append(figure)
+            figures.append({"method": m.name, "samples": int(n), **metrics.compare(ao, reference, valid=valid)})
+    if time_repeats > 0:
+        times = _device_ms([(f["method"], f["samples"]) for f in figures], wide_gb, wide, radius, device,
+                           time_repeats)
+        for figure, ms in zip(figures, times):
+            figure["device_ms"] = ms
     return Evaluation(camera, gb, reference, images, figures)
 
 
-def _device_ms(method, gb, camera: Camera, radius: float, samples: int, device, repeats: int) -> float:
-    """Median device milliseconds of ``method``'s passes on the view, as its library call enqueues them."""
+def _device_ms(points: list, gb, camera: Camera, radius: float, device, repeats: int) -> list[float]:
+    """Median device milliseconds of each ``(method, samples)`` point's passes on the view, as its library
+    call enqueues them: one warm-up run each, then ``repeats`` rounds that run every point once, so that a
+    slow stretch of a shared machine falls on every point alike (as the bench times them)."""
     from .frame import upload_frame
-    from .timing import measure
+    from .timing import span_ms
 
     frame = upload_frame(gb.depth, camera, gb.normals, device=device, tag="quality:timing")
     out = frame.runtime.buffer("quality:timing:out", frame.shape.padded_pixels * 4)
-    enqueue = method.pipeline(frame, {"radius": radius, "samples": samples}, out)
-    return measure(enqueue, repeats=repeats).median_ms
+    pipelines = [lookup_method(name).pipeline(frame, {"radius": radius, "samples": n}, out) for name, n in points]
+    for enqueue in pipelines:
+        span_ms(enqueue())
+    samples = [[] for _ in pipelines]
+    for _ in range(repeats):
+        for enqueue, times in zip(pipelines, samples):
+            times.append(span_ms(enqueue()))
+    return [float(np.median(times)) for times in samples]
 
 
 def pareto_front(points: list[dict], cost: str, error: str) -> set[tuple[str, int]]:

@@ -843,6 +843,10 @@ def names() -> list[str]:
     return list(SCENES)
 
 
+#: A mesh file's default AO radius, as a fraction of its bounding-box diagonal.
+MESH_RADIUS_FRACTION = 0.02
+
+
 def builtin(name: str) -> Scene:
     """Build the procedural scene ``name`` (deterministic; a new mesh on every call).
 
@@ -879,7 +883,7 @@ def from_mesh(mesh: trimesh.Trimesh, *, eye, target, up=(0.0, 1.0, 0.0), name: s
     fov_y_deg : float
         Vertical field of view in degrees.
     radius : float, optional
-        AO radius in world units; default 2 % of the bounding-box diagonal.
+        AO radius in world units; default :data:`MESH_RADIUS_FRACTION` (2 %) of the bounding-box diagonal.
     frames : int
         Poses of the fly-through, from ``eye`` to 2 % of the way short of
         ``target``, geometrically closer each frame.
@@ -889,7 +893,8 @@ def from_mesh(mesh: trimesh.Trimesh, *, eye, target, up=(0.0, 1.0, 0.0), name: s
     size = float(np.linalg.norm(hi - lo))
     distance = float(np.linalg.norm(target - eye))
     path = _approach_path(eye, target, target, frames=frames, nearest=max(0.02 * distance, 1e-6), up=up)
-    return Scene(name, mesh, look_at(eye, target, up), path, fov_y_deg, 0.02 * size if radius is None else radius)
+    return Scene(name, mesh, look_at(eye, target, up), path, fov_y_deg,
+                 MESH_RADIUS_FRACTION * size if radius is None else radius)
 
 
 # --------------------------------------------------------------------------- geometry helpers
