@@ -414,7 +414,9 @@ KILLED_RUN = textwrap.dedent("""
 """)
 
 
-def test_a_kill_mid_run_leaves_no_partial_output_and_the_rerun_redoes_only_what_is_missing(tree, frames, rt, capsys):
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM], ids=["SIGKILL", "SIGTERM"])
+def test_a_kill_mid_run_leaves_no_partial_output_and_the_rerun_redoes_only_what_is_missing(tree, frames, rt, capsys,
+                                                                                          sig):
     out = tree / "ao"
     argv = ["apply", str(tree / "shots" / "a"), str(tree / "seq.npz"), "--out-dir", str(out)]
     flag = tree / "hanging"
@@ -426,8 +428,8 @@ def test_a_kill_mid_run_leaves_no_partial_output_and_the_rerun_redoes_only_what_
         while not flag.exists():
             assert process.poll() is None and time.monotonic() < deadline, "the run ended before the kill"
             time.sleep(0.01)
-        process.send_signal(signal.SIGKILL)
-        process.wait(30)
+        process.send_signal(sig)
+        assert process.wait(30) in (-sig, 128 + sig)  # ended by the signal, a frame still being written
     finally:
         if process.poll() is None:
             process.kill()
@@ -438,7 +440,8 @@ def test_a_kill_mid_run_leaves_no_partial_output_and_the_rerun_redoes_only_what_
         np.testing.assert_array_equal(ao, expected[name])
     recorded = len((out / dataset.COMPLETE_LOG).read_text().splitlines())
     assert recorded == 4 and len(present) == 4
-    assert len(glob.glob(str(out / "**" / ".*.tmp*"), recursive=True)) == 1  # the half-written one, hidden
+    # SIGKILL leaves the half-written temporary (hidden, and removed by the rerun); SIGTERM's handler removes it.
+    assert len(glob.glob(str(out / "**" / ".*.tmp*"), recursive=True)) == (1 if sig == signal.SIGKILL else 0)
     assert cli.main(argv) == 0
     assert f"14 frames: {14 - recorded} written, {recorded} already complete (skipped), 0 failed" in \
         capsys.readouterr().out

@@ -237,8 +237,10 @@ def gtao(
     camera : Camera
         Intrinsics matching ``depth`` (perspective or orthographic).
     normals : (H, W, 3) array_like, optional
-        Unit view-space normals facing the camera; reconstructed from depth
-        when omitted.
+        View-space normals, normalised and turned toward the camera on the
+        device; reconstructed from depth when omitted.  A normal that is zero
+        or not finite faces the camera (G-buffers hold zeros where nothing
+        was hit): it is not an error.
     radius : float
         AO radius R in world units: the slices reach ``R fx / d`` by
         ``R fy / d`` pixels and samples farther than R from the pixel do not

@@ -510,8 +510,10 @@ def ibao(
     camera : Camera
         Intrinsics matching ``depth`` (perspective or orthographic).
     normals : (H, W, 3) array_like, optional
-        Unit view-space normals facing the camera; reconstructed from depth
-        when omitted (docs/CONVENTIONS.md, section 1).
+        View-space normals, normalised and turned toward the camera on the
+        device; reconstructed from depth when omitted.  A normal that is zero
+        or not finite faces the camera (G-buffers hold zeros where nothing
+        was hit): it is not an error.
     radius : float
         AO radius R in world units: the region is ``R * fy / d`` pixels and
         occluders fade out at distance R (section V; docs/CONVENTIONS.md, section 2);

@@ -175,8 +175,10 @@ def ssao(
     camera : Camera
         Intrinsics matching ``depth`` (perspective or orthographic).
     normals : (H, W, 3) array_like, optional
-        Unit view-space normals facing the camera; reconstructed from depth
-        when omitted.
+        View-space normals, normalised and turned toward the camera on the
+        device; reconstructed from depth when omitted.  A normal that is zero
+        or not finite faces the camera (G-buffers hold zeros where nothing
+        was hit): it is not an error.
     radius : float
         AO radius R in world units: the hemisphere the samples fill
         (projected, ``R * fy / d`` pixels); 1e-6 to 1e8.

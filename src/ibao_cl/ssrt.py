@@ -153,8 +153,10 @@ def ssrt(
         How deep every surface is behind what the depth buffer shows, world
         units along the line of sight; default half the radius.
     normals : (H, W, 3) array_like, optional
-        Unit view-space normals facing the camera; reconstructed from depth
-        when omitted.
+        View-space normals, normalised and turned toward the camera on the
+        device; reconstructed from depth when omitted.  A normal that is zero
+        or not finite faces the camera (G-buffers hold zeros where nothing
+        was hit): it is not an error.
     tile : int
         Side of the noise tile of ray turns and step jitter, pixels.
     seed : int
