@@ -11,7 +11,8 @@
  * assumes of the scene --
  *   (a) the only surfaces are those the depth buffer shows, one layer;
  *   (b) each texel is a planar patch, its tangent plane through its
- *       view-space point at the texel centre with its normal;
+ *       view-space point at the texel centre with its normal, occluding only
+ *       what lies behind that point;
  *   (c) each surface is a slab THICKNESS deep (world units, along the line
  *       of sight) behind what the buffer shows;
  *   (d) what lies outside the image is open.
@@ -36,7 +37,10 @@
  *        depth of the plane on Q_s's line of sight
  *          pinhole:      d_plane = d_Q (m . S) / (m . Q_s)   (X = Q_s d / d_Q),
  *          orthographic: d_plane = d_Q - (m . S - m . Q_s) / m_z,
- *        occluded: d_Q - d_plane <= THICKNESS.
+ *        occluded: d_Q - d_plane <= THICKNESS, and d_Q > d_q (behind q's own point too:
+ *        a patch does not reach past the surface point it was sampled at, so the
+ *        plane of the last texel before a convex edge does not cover the points
+ *        in front of the face beyond the edge).
  *      The pixel's own patch never occludes (Q_s is above it: m . Q_s - m . P
  *      = (s + jitter) R/STEPS (n . w) > 0), nor does a texel without a
  *      surface, or one whose normal does not face Q_s's line of sight.
@@ -142,7 +146,7 @@ __kernel void ssrt(__global const float *depth,       /* linear view depth, `pit
             const vint facing = m_q < -EDGE_ON_COSINE * v_sqrt(v3_dot(q, q));
             const vfloat d_plane = d_q * m_s / v_select(facing, m_q, (vfloat)-1.0f);
 #endif
-            const vint hit = patch & facing & (m_q < m_s) & (d_q - d_plane <= thickness);
+            const vint hit = patch & facing & (m_q < m_s) & (d_q > d_s) & (d_q - d_plane <= thickness);
             occluded = occluded | hit;
             marching = marching & ~hit;
         }

@@ -12,12 +12,10 @@ import pytest
 
 import analytic
 import ibao_cl
+from ibao_cl import methods
 
-METHODS = {
-    "ssao": lambda depth, camera, normals: ibao_cl.ssao(depth, camera, normals=normals),
-    "ssao-raw": lambda depth, camera, normals: ibao_cl.ssao(depth, camera, normals=normals, blur=False),
-    "ibao": lambda depth, camera, normals: ibao_cl.ibao(depth, camera, normals=normals),
-}
+#: Every registered method, at its defaults.
+METHODS = list(methods.METHODS)
 NORMALS = ["given", "reconstructed"]
 PERSPECTIVE = ibao_cl.Camera.from_fov(96, 72, 60.0)
 ORTHOGRAPHIC = ibao_cl.Camera.orthographic(96, 72, 14.0)
@@ -25,7 +23,7 @@ ORTHOGRAPHIC = ibao_cl.Camera.orthographic(96, 72, 14.0)
 
 def _run(method, hit, camera, normals_mode):
     depth, normals = hit.float32()
-    ao = METHODS[method](depth, camera, normals if normals_mode == "given" else None)
+    ao = methods.method(method).run(depth, camera, normals if normals_mode == "given" else None)
     assert ao.dtype == np.float32 and ao.shape == depth.shape
     return ao, depth
 

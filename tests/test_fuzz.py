@@ -33,7 +33,7 @@ from ibao_cl.errors import InputError
 CASES = int(os.environ.get("IBAO_CL_FUZZ_CASES", "200"))
 SEED = int(os.environ.get("IBAO_CL_FUZZ_SEED", "0"))
 REPORT = os.environ.get("IBAO_CL_FUZZ_REPORT")
-METHODS = ("ibao", "ssao", "ssao-raw", "bilateral", "hbao", "gtao", "vbao")
+METHODS = ("ibao", "ssao", "ssao-raw", "bilateral", "hbao", "gtao", "vbao", "ssrt")  # new ones last: seeds stay
 #: The horizon methods, fuzzed over depth, camera, normals, radius and their (even) sample counts.
 HORIZON = {"hbao": ibao_cl.hbao, "gtao": ibao_cl.gtao, "vbao": ibao_cl.vbao}
 HORIZON_SAMPLES = (2, 8, 16)
@@ -180,6 +180,9 @@ def _params(rng, method, depth_scale, wrong):
     if method in HORIZON:
         return dict(radius=draw_radius(rng, depth_scale, wrong == "radius"),
                     samples=int(_pick(rng, HORIZON_SAMPLES)))
+    if method == "ssrt":  # the ray march: few rays and steps, thickness left to its default (R / 2)
+        return dict(radius=draw_radius(rng, depth_scale, wrong == "radius"), rays=int(_pick(rng, (1, 4, 9))),
+                    steps=int(_pick(rng, (1, 3, 8))))
     params = dict(radius=draw_radius(rng, depth_scale, wrong == "radius"), samples=int(_pick(rng, SAMPLES)))
     if method == "ibao":
         params.update(
@@ -211,6 +214,7 @@ PARAMETERS = {
     "ssao-raw": ("radius", "bias", "intensity"),
     "bilateral": ("radius", "sigma", "depth_tolerance", "normal_power"),
     **{name: ("radius",) for name in HORIZON},
+    "ssrt": ("radius",),
 }
 
 
@@ -321,6 +325,8 @@ def run_case(case: dict) -> np.ndarray:
         return ibao_cl.ibao(case["depth"], camera, normals=case["normals"], **p)
     if method in HORIZON:
         return HORIZON[method](case["depth"], camera, normals=case["normals"], **p)
+    if method == "ssrt":
+        return ibao_cl.ssrt(case["depth"], camera, normals=case["normals"], **p)
     return ibao_cl.ssao(case["depth"], camera, normals=case["normals"], blur=method == "ssao", **p)
 
 
@@ -385,3 +391,11 @@ def test_fuzz(method):
     assert result["wrong"] == 0, "\n".join(result["examples"])
     # The draw covers both sides of the range.
     assert result["ok"] > 0.3 * result["cases"] and result["error"] > 0.1 * result["cases"]
+
+
+def test_the_fuzz_covers_every_registered_method():
+    from ibao_cl import methods
+
+    # A filtered method's raw pass is the same function with blur=False: ssao-raw stands for them.
+    public = {m.function.__name__ for m in methods.METHODS.values()}
+    assert public <= set(METHODS), sorted(public - set(METHODS))

@@ -176,7 +176,7 @@ def test_a_reference_method_ignores_samples():
 
 @pytest.mark.parametrize("kwargs, words", [
     ({"radius": 0.0}, "radius"), ({"radius": math.inf}, "radius"), ({"rays": 0}, "rays"), ({"rays": 1025}, "rays"),
-    ({"steps": 0}, "steps"), ({"steps": 257}, "steps"), ({"thickness": 0.0}, "thickness"),
+    ({"steps": 0}, "steps"), ({"steps": 257}, "steps"), ({"thickness": 0.0}, "thickness"), ({"thickness": -1.0}, "thickness"),
     ({"thickness": math.nan}, "thickness"), ({"tile": 0}, "tile"), ({"seed": -1}, "seed"),
 ])
 def test_bad_arguments_raise_input_errors(kwargs, words):
@@ -190,3 +190,11 @@ def test_bad_argument_types(kwargs):
     depth, _ = _inputs("facing", PERSPECTIVE, True)
     with pytest.raises((InputError, InputTypeError)):
         ibao_cl.ssrt(depth, PERSPECTIVE, **kwargs)
+
+
+def test_the_default_thickness_holds_at_the_smallest_radius():
+    """Half the smallest radius (1e-6) is below the radius range itself: found by the fuzz."""
+    depth = np.full((6, 8), 1e-3, np.float32)
+    camera = ibao_cl.Camera.from_fov(8, 6, 60.0)
+    ao = ibao_cl.ssrt(depth, camera, radius=1e-6, rays=4, steps=2)
+    assert np.all(ao == 1.0)  # a plane facing the camera is open

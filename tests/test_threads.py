@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 import ibao_cl
+from ibao_cl import methods
 
 THREADS = 8
 CALLS_PER_THREAD = 100
@@ -36,10 +37,14 @@ def _cases():
     return cases
 
 
+def _registered(name: str):
+    method = methods.method(name)
+    return lambda d, cam, r, n, dev: method.run(d, cam, None, radius=r, samples=n, device=dev)
+
+
+#: Every registered method (its public function at the defaults), and the filter on its own.
 METHODS = {
-    "ibao": lambda d, cam, r, n, dev: ibao_cl.ibao(d, cam, radius=r, samples=n, device=dev),
-    "ssao": lambda d, cam, r, n, dev: ibao_cl.ssao(d, cam, radius=r, samples=n, device=dev),
-    "ssao-raw": lambda d, cam, r, n, dev: ibao_cl.ssao(d, cam, radius=r, samples=n, blur=False, device=dev),
+    **{name: _registered(name) for name in methods.METHODS},
     "bilateral": lambda d, cam, r, n, dev: ibao_cl.bilateral(
         np.clip(d - 1.8, 0.0, 1.0), d, radius=1 + n % 3, depth_tolerance=r, device=dev),
 }

@@ -82,7 +82,7 @@ def ssrt(depth, camera, packed, rays, noise, *, radius, thickness, steps, tile, 
                 else:
                     facing = m_q < F(-EDGE_ON_COSINE) * np.sqrt(dot(q, q))
                     d_plane = d_q * m_s / np.where(facing, m_q, F(-1))
-                hit = patch & facing & (m_q < m_s) & (d_q - d_plane <= F(thickness))
+                hit = patch & facing & (m_q < m_s) & (d_q > d_s) & (d_q - d_plane <= F(thickness))
                 occluded = occluded | hit
                 marching = marching & ~hit
             # Step 5: count the ray if it met no occluder.

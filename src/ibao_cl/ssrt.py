@@ -30,6 +30,8 @@ THICKNESS_FRACTION = 0.5
 TILE = 4
 DEFAULT_SEED = 2019
 MAX_RAYS = 1024
+#: Any positive depth up to the largest radius: the default, R / 2, is below the smallest radius itself.
+THICKNESS_RANGE = (0.0, 1e8)
 MAX_STEPS = 256
 #: The golden ratio: the Fibonacci spiral's azimuth advances by 2 pi / GOLDEN^2 per ray.
 GOLDEN = (1.0 + math.sqrt(5.0)) / 2.0
@@ -74,7 +76,7 @@ class SSRTParams:
             radius=radius,
             rays=_checks.integer("rays", rays, 1, MAX_RAYS),
             steps=_checks.integer("steps", steps, 1, MAX_STEPS),
-            thickness=_checks.bounded("thickness", thickness, _checks.RADIUS_RANGE, unit="world units"),
+            thickness=_checks.bounded("thickness", thickness, THICKNESS_RANGE, unit="world units", open_low=True),
             tile=_checks.integer("tile", tile, 1, 64),
             seed=_checks.integer("seed", seed, 0, 2**31 - 1),
         )
