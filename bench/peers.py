@@ -4,8 +4,7 @@ IBAO should be at least 8x faster than a numba IBAO and 50x than a NumPy
 one, measured in one run.  Both peers here compute what ``kernels/ibao.cl``
 computes, for the IBAO that ``ibao_cl.ibao``'s keywords choose (they take
 the same keywords, with the same defaults, and refuse what they do not
-implement: an emitter other than ``"solid"``, ``combine="sum"``, the surfel
-mip chain, an orthographic camera):
+implement: the surfel mip chain, an orthographic camera):
 
 - the interleaved estimator of the library's defaults without the surfel mip
   chain (:data:`INTERLEAVED_PARAMS`, a 128-pixel cap): the surfel prepass, 8 interleaved patterns over a
@@ -67,7 +66,7 @@ F = np.float32
 MIN_VIEW_COSINE, FADE_WIDTH = 0.2, 0.05
 #: The paper's variant of IBAO as ibao_cl.ibao's keywords (radius and samples free): the library's defaults until
 #: da09283.
-PEER_PARAMS = {"max_radius_px": 32.0, "bias": 0.05, "strength": 1.0, "emitter": "solid", "combine": "product",
+PEER_PARAMS = {"max_radius_px": 32.0, "bias": 0.05, "strength": 1.0,
                "form_factor": "bunnell", "pattern": "fixed", "power": 1.0, "mip_levels": 0}
 #: The interleaved IBAO without the surfel mip chain: the library's defaults before the chain (a 128-pixel cap).
 INTERLEAVED_PARAMS = {"max_radius_px": 128.0, "mip_levels": 0}
@@ -85,12 +84,11 @@ PAD = len(DEINTERLEAVE_TAPS) // 2
 def peer_params(**keywords):
     """ibao_cl.ibao's keywords (its defaults where absent), checked by the library: the IBAO a peer computes.
 
-    The peers implement the emitter ``"solid"``, ``combine="product"``, no surfel mip chain and the pinhole
-    camera only.
+    The peers implement no surfel mip chain and the pinhole camera only.
     """
     params = IBAOParams.check(**keywords)
-    if params.emitter != "solid" or params.combine != "product" or params.mip_levels:
-        raise ValueError('the peers implement emitter="solid", combine="product" and mip_levels=0 only')
+    if params.mip_levels:
+        raise ValueError("the peers implement mip_levels=0 only")
     return params
 
 

@@ -93,11 +93,8 @@
  */
 #include "common.h"
 
-#ifndef VBAO
-#define VBAO 0
-#endif
-#ifndef GTAO_THIN
-#define GTAO_THIN 0
+#if !defined(NSLICES) || !defined(NSTEPS) || !defined(TILE) || !defined(VBAO) || !defined(GTAO_THIN)
+#error "gtao.cl needs NSLICES, NSTEPS, TILE, VBAO and GTAO_THIN from the host (ibao_cl/gtao.py, vbao.py)"
 #endif
 
 #define HALF_PI_F 1.57079632679489661923f

@@ -93,8 +93,8 @@
  */
 #include "common.h"
 
-#ifndef ND
-#define ND 2
+#if !defined(NS) || !defined(ND) || !defined(TILE)
+#error "hbao.cl needs NS, ND and TILE from the host (ibao_cl/hbao.py)"
 #endif
 
 /* The first step lies this many pixels from the pixel centre (HBAO+'s

@@ -12,13 +12,14 @@
  *      the world area it stands for,
  *        A_q = (pi r^2 / NS) (d_q / fx)(d_q / fy) / max(|n_q . view|, c).
  *   3. "Evaluate the occlusion function for each sample", with v = Q - P,
- *        occ_q = F(A_q, |v|) E(n_q, v^) sat(g (n_p . v^ - bias)),
- *      faded out as |v| reaches R, and A = sat(1 - strength * sum_q occ_q)^power.
- *      The form factor F (IBAO_FORM):
- *        0 "bunnell": 1 - 1/sqrt(1 + A_q / (pi |v|^2)), Bunnell's (GPU Gems 2,
+ *        occ_q = F(A_q, |v|) sat(g (n_p . v^ - bias)),
+ *      faded out as |v| reaches R, and A = sat(1 - strength (1 - prod_q (1 - occ_q)))^power
+ *      (the product does not count overlapping occluders twice).
+ *      The form factor F (IBAO_FORM, by name):
+ *        IBAO_FORM_BUNNELL: 1 - 1/sqrt(1 + A_q / (pi |v|^2)), Bunnell's (GPU Gems 2,
  *          ch. 14) as the paper uses it, with his saturated receiver gain g = 2;
  *          for a small surfel it is A_q / (2 pi |v|^2): half the form factor;
- *        1 "disk": A_q / (pi |v|^2 + A_q), the form factor of a disk of area
+ *        IBAO_FORM_DISK: A_q / (pi |v|^2 + A_q), the form factor of a disk of area
  *          A_q facing p on its axis (exact there, A_q / (pi |v|^2) when small),
  *          with the receiver cosine g = 1 / (1 - bias): sat((cos - bias) / (1 - bias))
  *          (docs/TUNING.md, "IBAO estimator study").
@@ -30,17 +31,14 @@
  * (world area per pixel, tilted); ibao then reads one 8-byte texel per sample
  * and scales it by its own region share, A_q = (pi r^2 / NS) a_q.
  *
- * The emitter term E (IBAO_EMITTER):
- *   0 "front": sat(-n_q . v^), Bunnell's clamped cosine of the surfel's face;
- *   1 "both":  |n_q . v^|, either face occludes;
- *   2 "solid": 1, the depth buffer bounds solid matter and a surfel blocks
- *              like a ball of cross-section A_q, whatever its orientation.
- * A depth buffer holds only faces turned toward the camera, so "front" misses
+ * No emitter term: where Bunnell weighs a surfel by the clamped cosine of its
+ * face, sat(-n_q . v^), the depth buffer is taken to bound solid matter and a
+ * surfel blocks like a ball of cross-section A_q, whatever its orientation.  A
+ * depth buffer holds only faces turned toward the camera, so the cosine misses
  * every occluder whose hidden side faces p (the underside of a sphere resting
- * on a floor, a wall seen edge-on from the floor beside it): the crease and
- * contact tests, and the measurements against the ray-traced reference in the
- * README, choose "solid", which also needs no normal of q.
- * IBAO_PRODUCT: 0 sums the occlusions, 1 combines them as 1 - prod(1 - occ_q).
+ * on a floor, a wall seen edge-on from the floor beside it): measured against
+ * the crease and contact closed forms and the ray-traced reference, it lost
+ * (docs/TUNING.md, "IBAO estimator study"), and the samples need no normal of q.
  *
  * The surfel mip chain (IBAO_MIP_LEVELS = L > 0): ibao_surfel_mip builds levels
  * 1..L of the surfels, each texel of level m + 1 the area-weighted mean depth and
@@ -82,16 +80,15 @@
  * computed with products and square roots only (x^(1/2), x^(1/4), x^(1/8)),
  * so that the NumPy twin reproduces it bit for bit.
  *
- * Build-time constants: NS samples, IBAO_EMITTER, IBAO_PRODUCT, IBAO_FORM,
- * IBAO_INTERLEAVED, IBAO_MIP_LEVELS (0: off, the paper's hard cap),
- * IBAO_LOCAL_TILE (0: off) with GROUP_W, GROUP_H, the switches of common.h.
+ * Build-time constants, every one from the host (ibao_cl/ibao.py; a missing one
+ * is an error): NS samples, IBAO_FORM, IBAO_INTERLEAVED, IBAO_MIP_LEVELS (0: off,
+ * the paper's hard cap), IBAO_LOCAL_TILE (0: off) with GROUP_W, GROUP_H, the
+ * switches of common.h.
  * With IBAO_TRACE (common.h, "global loads and fetch tracing"), slot 0 is the
  * pixel's own surfel (depth, in ibao_surfels), 1 its normal, and then
- *   ibao:                2 + SAMPLE_READS k: sample k's surfel, + 1 its normal
- *                        (IBAO_EMITTER != 2), TRACE_STRIDE = 2 + SAMPLE_READS NS;
- *   ibao with the tile:  2 + SAMPLE_READS n: the work-item's n-th tile texel
- *                        (its normal next), TRACE_STRIDE = 2 + SAMPLE_READS
- *                        TILE_LOADS; with the mip chain then 2 + SAMPLE_READS
+ *   ibao:                2 + k: sample k's surfel, TRACE_STRIDE = 2 + NS;
+ *   ibao with the tile:  2 + n: the work-item's n-th tile texel, TRACE_STRIDE =
+ *                        2 + TILE_LOADS; with the mip chain then 2 +
  *                        TILE_LOADS + k: sample k's texel where its level is
  *                        not 0 (the tile holds level 0 only), TRACE_STRIDE
  *                        + NS;
@@ -105,32 +102,19 @@
  */
 #include "common.h"
 
-#ifndef IBAO_EMITTER
-#define IBAO_EMITTER 2
+/* The form factors IBAO_FORM names. */
+#define IBAO_FORM_BUNNELL 0
+#define IBAO_FORM_DISK 1
+#if !defined(NS) || !defined(IBAO_FORM) || !defined(IBAO_INTERLEAVED) || !defined(IBAO_MIP_LEVELS) || \
+    !defined(IBAO_LOCAL_TILE)
+#error "ibao.cl needs NS, IBAO_FORM, IBAO_INTERLEAVED, IBAO_MIP_LEVELS and IBAO_LOCAL_TILE from the host (ibao_cl/ibao.py)"
 #endif
-#ifndef IBAO_PRODUCT
-#define IBAO_PRODUCT 1
-#endif
-#ifndef IBAO_LOCAL_TILE
-#define IBAO_LOCAL_TILE 0
-#endif
-#ifndef IBAO_FORM
-#define IBAO_FORM 1
-#endif
-#ifndef IBAO_INTERLEAVED
-#define IBAO_INTERLEAVED 1
-#endif
-#ifndef IBAO_MIP_LEVELS
-#define IBAO_MIP_LEVELS 0
-#endif
-#if IBAO_MIP_LEVELS && IBAO_EMITTER != 2
-#error "the surfel mip chain holds no normals: it needs the solid emitter (IBAO_EMITTER=2)"
+#if IBAO_FORM != IBAO_FORM_BUNNELL && IBAO_FORM != IBAO_FORM_DISK
+#error "IBAO_FORM must be IBAO_FORM_BUNNELL or IBAO_FORM_DISK"
 #endif
 #if IBAO_MIP_LEVELS > MAX_MIP_LEVELS
 #error "IBAO_MIP_LEVELS exceeds the levels a trace can name (MAX_MIP_LEVELS, common.h)"
 #endif
-/* Global reads per sample (or tile texel): the surfel, and its normal unless the emitter is "solid". */
-#define SAMPLE_READS (IBAO_EMITTER != 2 ? 2 : 1)
 #if IBAO_LOCAL_TILE
 #if LANES != 1
 #error "the local-memory tile is a GPU variant: one pixel per work-item (LANES=1)"
@@ -241,24 +225,17 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
 #if IBAO_LOCAL_TILE
     /* The group's block of surfels, apron included, in local memory. */
     __local surfel tile[TILE_W * TILE_H];
-#if IBAO_EMITTER != 2
-    __local uint tile_normals[TILE_W * TILE_H];
-#endif
     const int tile_x0 = (int)get_group_id(0) * GROUP_W - IBAO_LOCAL_TILE;
     const int tile_y0 = (int)get_group_id(1) * GROUP_H - IBAO_LOCAL_TILE;
     /* Every work-item of the group, padding included, loads its share (the n-th texel it copies is at
-     * trace slot 2 + SAMPLE_READS n); texels outside the image are not loaded and read as 0. */
+     * trace slot 2 + n); texels outside the image are not loaded and read as 0. */
     int n = 0;
     for (int t = (int)(get_local_id(1) * GROUP_W + get_local_id(0)); t < TILE_W * TILE_H; t += GROUP_W * GROUP_H) {
         const int tx = tile_x0 + t % TILE_W, ty = tile_y0 + t / TILE_W;
         const int in_image = tx >= 0 && ty >= 0 && tx < width && ty < height;
         const int at = ty * pitch + tx;
         tile[t] = LOAD_FIELD_IF(surfel, in_image, BUF_DEPTH, surfels, at, , tx, ty);
-        TRACE_FETCH_AT(2 + SAMPLE_READS * n, in_image, BUF_DEPTH, tx, ty);
-#if IBAO_EMITTER != 2
-        tile_normals[t] = LOAD_U_IF(in_image, BUF_NORMALS, normals, at, tx, ty);
-        TRACE_FETCH_AT(3 + SAMPLE_READS * n, in_image, BUF_NORMALS, tx, ty);
-#endif
+        TRACE_FETCH_AT(2 + n, in_image, BUF_DEPTH, tx, ty);
         ++n;
     }
     barrier(CLK_LOCAL_MEM_FENCE);
@@ -283,11 +260,7 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
     const float inv_fade = 1.0f / (FADE_WIDTH * radius);
     const float fade_at = radius * inv_fade;
 
-#if IBAO_PRODUCT
-    vfloat open = 1.0f;
-#else
-    vfloat occlusion = 0.0f;
-#endif
+    vfloat open = 1.0f; /* prod_q (1 - occ_q) */
 #if IBAO_INTERLEAVED && LANES > 1
     /* This row of the tile: its columns' offsets are float8 (x0..x3, y0..y3) per sample. */
     __constant const float8 *tile_row = (__constant const float8 *)pattern + (l.i % 4) * NS;
@@ -344,7 +317,7 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
             a_q = s_q.y;
         } else {
             LOAD_PAIR_IF(inside, BUF_MIP(level), surfels, level_base + ly * level_pitch + lx, lx, ly, d_q, a_q);
-            TRACE_FETCH_AT(2 + SAMPLE_READS * TILE_LOADS + k, inside, BUF_MIP(level), lx, ly);
+            TRACE_FETCH_AT(2 + TILE_LOADS + k, inside, BUF_MIP(level), lx, ly);
         }
 #elif IBAO_LOCAL_TILE
         /* |q - p| <= max_radius_px + 1 < apron: inside lanes read inside the tile. */
@@ -359,7 +332,7 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
 #endif
         vfloat d_q, a_q;
         LOAD_PAIR_IF(inside, BUF_MIP(level), surfels, q_index, lx, ly, d_q, a_q);
-        TRACE_FETCH_AT(2 + SAMPLE_READS * k, inside, BUF_MIP(level), lx, ly);
+        TRACE_FETCH_AT(2 + k, inside, BUF_MIP(level), lx, ly);
 #endif
         const vint use = inside & (d_q > 0.0f);
 
@@ -378,7 +351,7 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
         const vec3 to_q = v3_sub(q, p);
         const vfloat dist2 = v3_dot(to_q, to_q);
         const vfloat dist = v_sqrt(dist2);
-#if IBAO_FORM == 0
+#if IBAO_FORM == IBAO_FORM_BUNNELL
         const vfloat reach = v_sqrt(dist2 + share * a_q);
         const vfloat inv = 1.0f / (dist * reach);
         const vfloat inv_dist = reach * inv;
@@ -391,33 +364,11 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
         const vfloat solid = area_pi * dist * inv;
 #endif
         const vfloat receiver = v_sat(v3_dot(n_gain, to_q) * inv_dist - gain_bias);
-#if IBAO_EMITTER == 2
-        const vfloat emitter = 1.0f;
-#else
-#if IBAO_LOCAL_TILE
-        const vec3 n_q = oct_decode(tile_normals[q_tile]);
-#else
-        const vec3 n_q = oct_decode(LOAD_U_IF(use, BUF_NORMALS, normals, q_index, qx, qy));
-        TRACE_FETCH_AT(3 + SAMPLE_READS * k, use, BUF_NORMALS, qx, qy);
-#endif
-        const vfloat cos_q = v3_dot(n_q, to_q) * inv_dist;
-#if IBAO_EMITTER == 0
-        const vfloat emitter = v_sat(-cos_q);
-#else
-        const vfloat emitter = v_min(v_abs(cos_q), (vfloat)1.0f);
-#endif
-#endif
         const vfloat fade = v_sat(fade_at - dist * inv_fade);
-        const vfloat occ = v_select(use, solid * emitter * receiver * fade, (vfloat)0.0f);
-#if IBAO_PRODUCT
+        const vfloat occ = v_select(use, solid * receiver * fade, (vfloat)0.0f);
         open = open * (1.0f - occ);
-#else
-        occlusion = occlusion + occ;
-#endif
     }
-#if IBAO_PRODUCT
     const vfloat occlusion = 1.0f - open;
-#endif
     /* The final exponent (v_power_eighths, common.h). */
     const vfloat x = v_sat(1.0f - strength * occlusion);
     const vfloat accessible = v_power_eighths(x, power_whole, power_eighths);

@@ -18,8 +18,9 @@ samples.  The evaluation scenes never enter the search:
 
 * SSAO, blurred (``ibao_cl.ssao``): ``intensity``, ``bias`` (as a fraction
   of the radius), ``blur_radius``, ``depth_tolerance``;
-* IBAO (``ibao_cl.ibao``, the OpenCL kernel): ``strength`` and ``bias``,
-  searched separately for each ``emitter`` x ``combine``.  Only ``ibao()``'s
+* IBAO (``ibao_cl.ibao``, the OpenCL kernel): ``strength`` and ``bias``.
+  (The emitter terms and the summed combine it once searched as well lost
+  to the solid emitter and the product and were removed from the kernel.)  Only ``ibao()``'s
   keyword parameters are searched: the kernel's compile-time constants
   (receiver gain, minimum view cosine, fade width) are fixed at build time.
 
@@ -79,15 +80,13 @@ SSAO_GRID = {
     "blur_radius": (1, 2, 3, 4),
     "depth_tolerance": (0.05, 0.1, 0.2, 0.3),
 }
-IBAO_DEFAULT = signature_defaults(ibao, ("strength", "bias", "emitter", "combine", "mip_levels"))
+IBAO_DEFAULT = signature_defaults(ibao, ("strength", "bias", "mip_levels"))
 IBAO_GRID = {
     "strength": (0.5, 0.75, 0.875, 1.0, 1.125, 1.25, 1.5, 2.0, 2.5, 3.0),
     "bias": (0.0, 0.05, 0.1, 0.15, 0.2, 0.3),
 }
 #: The parameter of each method that scales its occlusion, re-tuned alone per sample count.
 GAIN = {"ssao": "intensity", "ibao": "strength"}
-EMITTERS = ("solid", "front", "both")
-COMBINES = ("sum", "product")
 
 
 # --------------------------------------------------------------------------- the methods
@@ -181,23 +180,13 @@ def tune_ssao(cases, runtime) -> dict:
 
 
 def tune_ibao(cases, runtime) -> dict:
-    """Search each emitter x combine variant; the best variant's setting is the recommendation."""
-    variants, log = {}, []
-    for emitter in EMITTERS:
-        for combine in COMBINES:
-            objective = Objective("ibao", cases["tune"], runtime)
-            start = {**IBAO_DEFAULT, "emitter": emitter, "combine": combine}
-            if emitter != "solid":  # the surfel mip chain holds no normals
-                start["mip_levels"] = 0
-            best, lines = coordinate_search(objective, start, IBAO_GRID)
-            variants[f"{emitter}/{combine}"] = {
-                "best": best, "lines": lines,
-                "sets": sets(score("ibao", best, cases["all"], (TUNE_SAMPLES,), runtime)),
-            }
-            log += objective.log
-    tune_radius = cases["radii"][0]
-    winner = min(variants, key=lambda k: variants[k]["sets"]["tune"][tune_radius][TUNE_SAMPLES]["rmse"])
-    best = variants[winner]["best"]
+    """Search strength and bias from the defaults; the best setting is the recommendation."""
+    objective = Objective("ibao", cases["tune"], runtime)
+    best, lines = coordinate_search(objective, dict(IBAO_DEFAULT), IBAO_GRID)
+    winner = "solid/product"
+    variants = {winner: {"best": best, "lines": lines,
+                         "sets": sets(score("ibao", best, cases["all"], (TUNE_SAMPLES,), runtime))}}
+    log = objective.log
     return {"grid": IBAO_GRID, "variants": variants, "winner": winner, "best": best, "evaluations": log,
             "lines": variants[winner]["lines"],
             "gain_by_samples": gain_by_samples("ibao", best, IBAO_GRID, cases["tune"], runtime),

@@ -77,11 +77,8 @@ def test_bad_common_parameters(method, kwargs, message):
     ({"bias": 1e39}, r"bias must be a finite number in \[-10, 10\]"),
     ({"strength": -0.5}, GAIN_RANGE.format("strength")),
     ({"strength": 1e39}, GAIN_RANGE.format("strength")),
-    ({"emitter": "back"}, "emitter must be one of"),
-    ({"combine": "max"}, "combine must be one of"),
     ({"mip_levels": 8}, "mip_levels must"),
     ({"mip_levels": -1}, "mip_levels must"),
-    ({"emitter": "front"}, "mip_levels=7 needs emitter='solid'"),
 ])
 def test_bad_ibao_parameters(kwargs, message):
     with pytest.raises((ValueError, TypeError), match=message):

@@ -190,11 +190,8 @@ def _params(rng, method, depth_scale, wrong):
                                outside=(0.0, -1.0, 2e4, 1e30)),
             bias=pick("bias", _checks.IBAO_BIAS_RANGE, typical=0.05, outside=(-11.0, 11.0, 1e39)),
             strength=pick("strength", _checks.GAIN_RANGE, typical=1.0, outside=(-0.5, 2e6, 1e39)),
-            emitter=_pick(rng, ("solid", "front", "both")),
-            combine=_pick(rng, ("product", "sum")),
+            mip_levels=int(rng.integers(0, 8)),
         )
-        # The mip chain holds no normals: it comes with the solid emitter only.
-        params["mip_levels"] = int(rng.integers(0, 8)) if params["emitter"] == "solid" else 0
     else:
         params.update(
             bias=None if rng.random() < 0.4 else pick("bias", _checks.SSAO_BIAS_RANGE,

@@ -314,18 +314,18 @@ def _bumpy(camera):
 @pytest.mark.parametrize("params", [
     dict(form_factor="disk", pattern="interleaved", power=1.0),
     dict(form_factor="disk", pattern="interleaved", power=2.375, bias=0.3, strength=0.9, samples=9),
-    dict(form_factor="disk", pattern="fixed", power=1.5, combine="sum", emitter="both", mip_levels=0),
+    dict(form_factor="disk", pattern="fixed", power=1.5, mip_levels=0),
     dict(form_factor="bunnell", pattern="fixed", power=1.0, bias=0.05),
-    dict(form_factor="bunnell", pattern="interleaved", power=0.625, emitter="front", mip_levels=0),
+    dict(form_factor="bunnell", pattern="interleaved", power=0.625, mip_levels=0),
     dict(form_factor="disk", pattern="interleaved", max_radius_px=2.0, mip_levels=3),
-    dict(form_factor="bunnell", pattern="fixed", max_radius_px=1.5, mip_levels=7, combine="sum"),
+    dict(form_factor="bunnell", pattern="fixed", max_radius_px=1.5, mip_levels=7),
     dict(mip_levels=0),
-], ids=["defaults", "odd-samples-power", "fixed-disk-sum", "paper", "bunnell-interleaved", "mip-3", "mip-7-fixed",
+], ids=["defaults", "odd-samples-power", "fixed-disk", "paper", "bunnell-interleaved", "mip-3", "mip-7-fixed",
         "no-mip"])
 def test_kernel_matches_twin_bit_for_bit(camera, lanes, params):
     depth, normals = _bumpy(camera)
     params = {"radius": 1.1, "samples": 12, "max_radius_px": 14.0, "bias": 0.2, "strength": 1.0,
-              "emitter": "solid", "combine": "product", **params}
+              **params}
     checked = IBAOParams.check(**params)
     frame = upload_frame(depth, camera, normals, device="pocl", lanes=lanes)
     rt = frame.runtime
@@ -334,7 +334,7 @@ def test_kernel_matches_twin_bit_for_bit(camera, lanes, params):
     kernel = rt.download_image(out, frame.shape, wait_for=[enqueue_ibao(frame, checked, out)])
     twin = twins.ibao(depth, camera, packed, disk_pattern(checked.samples), radius=checked.radius,
                       max_radius_px=checked.max_radius_px, bias=checked.bias, strength=checked.strength,
-                      emitter=checked.emitter, combine=checked.combine, form_factor=checked.form_factor,
+                      form_factor=checked.form_factor,
                       interleaved=checked.pattern == "interleaved", power=checked.power,
                       mip_levels=checked.mip_levels)
     assert np.array_equal(kernel, twin)

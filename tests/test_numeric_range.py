@@ -121,9 +121,9 @@ EDGE_CAMERAS = {
 }
 EDGE_PARAMS = {
     "ibao": [dict(radius=_checks.RADIUS_RANGE[0]), dict(radius=_checks.RADIUS_RANGE[1]),
-             dict(max_radius_px=_checks.MAX_RADIUS_PX_MAX, strength=_checks.GAIN_RANGE[1], combine="sum"),
-             dict(bias=_checks.IBAO_BIAS_RANGE[0], strength=0.0, emitter="front", mip_levels=0),
-             dict(bias=_checks.IBAO_BIAS_RANGE[1], max_radius_px=1e-3, emitter="both", mip_levels=0),
+             dict(max_radius_px=_checks.MAX_RADIUS_PX_MAX, strength=_checks.GAIN_RANGE[1]),
+             dict(bias=_checks.IBAO_BIAS_RANGE[0], strength=0.0, mip_levels=0),
+             dict(bias=_checks.IBAO_BIAS_RANGE[1], max_radius_px=1e-3, mip_levels=0),
              dict(max_radius_px=1e-3, mip_levels=7), dict(max_radius_px=_checks.MAX_RADIUS_PX_MAX, mip_levels=7)],
     "ssao": [dict(radius=_checks.RADIUS_RANGE[0], depth_tolerance=_checks.TOLERANCE_RANGE[0]),
              dict(radius=_checks.RADIUS_RANGE[1], depth_tolerance=_checks.TOLERANCE_RANGE[1]),

@@ -87,7 +87,7 @@ def test_peers_refuse_orthographic_cameras(peer):
 
 
 @pytest.mark.parametrize("peer", _peers(), ids=lambda peer: peer.__name__)
-@pytest.mark.parametrize("keywords", [{"emitter": "front", "mip_levels": 0}, {"combine": "sum"}, {}])
+@pytest.mark.parametrize("keywords", [{"mip_levels": 3}, {}])
 def test_peers_refuse_what_they_do_not_implement(peer, keywords):
     with pytest.raises(ValueError, match="the peers implement"):
         peer(np.ones((8, 8), np.float32), CAMERA, np.zeros((8, 8, 3), np.float32), **keywords)

@@ -60,17 +60,16 @@ def test_ssao_trace(scene, camera, local_size):
 
 @pytest.mark.parametrize("scene", SCENES)
 @pytest.mark.parametrize("camera", [CAMERA, ORTHO], ids=["perspective", "orthographic"])
-@pytest.mark.parametrize("emitter,max_px,mip_levels", [("solid", 9.0, 0), ("front", 9.0, 0), ("solid", 2.0, 3),
-                                                        ("solid", 1.0, 7)])
-def test_ibao_trace(scene, camera, emitter, max_px, mip_levels):
+@pytest.mark.parametrize("max_px,mip_levels", [(9.0, 0), (2.0, 3), (1.0, 7)])
+def test_ibao_trace(scene, camera, max_px, mip_levels):
     """Slot 2 + k is sample k's texel at its level: buffer 0 at level 0, buffer 2 + m at mip level m."""
     depth, normals, packed = _inputs(scene, camera)
-    keywords = dict(radius=1.2, samples=10, max_radius_px=max_px, emitter=emitter, mip_levels=mip_levels)
+    keywords = dict(radius=1.2, samples=10, max_radius_px=max_px, mip_levels=mip_levels)
     run = trace_kernel("ibao", depth, camera, normals=normals, **keywords)
     record = []
     params = IBAOParams.check(**keywords)
     twin = twins.ibao(depth, camera, packed, disk_pattern(10), radius=1.2, max_radius_px=max_px, bias=params.bias,
-                      strength=params.strength, emitter=emitter, combine=params.combine, record=record,
+                      strength=params.strength, record=record,
                       filtered=False, mip_levels=mip_levels)
     _check(run, record, camera)
     if mip_levels:
@@ -166,12 +165,11 @@ def test_fetch_counts_are_the_promised_ones():
 
 
 @pytest.mark.parametrize("scene", SCENES)
-@pytest.mark.parametrize("emitter", ["solid", "both"])
 @pytest.mark.parametrize("local_size", [(8, 8), (16, 4)])
-def test_ibao_local_tile_is_the_same_ao_and_traces_its_tile(scene, emitter, local_size):
+def test_ibao_local_tile_is_the_same_ao_and_traces_its_tile(scene, local_size):
     """The GPU variant reads its samples from a local-memory tile: same bits; its global reads are the tile's."""
     depth, normals, packed = _inputs(scene, CAMERA)
-    params = dict(radius=1.2, samples=10, max_radius_px=5.0, emitter=emitter, mip_levels=0)
+    params = dict(radius=1.2, samples=10, max_radius_px=5.0, mip_levels=0)
     run = trace_kernel("ibao-tiled", depth, CAMERA, normals=normals, local_size=local_size, **params)
     plain = trace_kernel("ibao", depth, CAMERA, normals=normals, local_size=local_size, **params)
     assert np.array_equal(run.output, plain.output)
@@ -189,14 +187,11 @@ def test_ibao_local_tile_is_the_same_ao_and_traces_its_tile(scene, emitter, loca
                 fetches.append((0, x, y, 0))
                 if np.isfinite(depth[y, x]):
                     fetches.append((1, x, y, 1))
-            reads = 1 if emitter == "solid" else 2
             x0, y0 = (x // lx) * lx - apron, (y // ly) * ly - apron
             for n, t in enumerate(range((y % ly) * lx + x % lx, tile_w * tile_h, lx * ly)):
                 tx, ty = x0 + t % tile_w, y0 + t // tile_w
                 if 0 <= tx < CAMERA.width and 0 <= ty < CAMERA.height:
-                    fetches.append((2 + reads * n, tx, ty, 0))
-                    if emitter != "solid":
-                        fetches.append((3 + reads * n, tx, ty, 1))
+                    fetches.append((2 + n, tx, ty, 0))
             rows += [(y * gx + x, k, fx, fy, b) for k, fx, fy, b in fetches]
     expected = np.array(rows, dtype=run.trace.dtype)
     for field in ("item", "fetch", "x", "y", "buffer"):
@@ -222,17 +217,16 @@ class _FakeGPUFrame:
         return (1280, 720), (16, 8)
 
 
-@pytest.mark.parametrize("max_radius_px,samples,emitter,expected", [  # (without the mip chain)
-    (4.0, 16, "solid", 5),      # 26 x 18 texels for 128 pixels x 16 samples: fewer reads, 3.7 KiB
-    (4.0, 1, "solid", 0),       # more tile texels than sample fetches
-    (32.0, 64, "solid", 0),     # 82 x 74 texels of 8 bytes: beyond 75 % of 48 KiB
-    (24.0, 64, "both", 0),      # 66 x 58 texels of 12 bytes (44.9 KiB) do not fit either
-    (24.0, 64, "solid", 25),    # 66 x 58 x 8 bytes = 29.9 KiB, 0.47 reads per sample fetch
+@pytest.mark.parametrize("max_radius_px,samples,expected", [  # (without the mip chain)
+    (4.0, 16, 5),      # 26 x 18 texels for 128 pixels x 16 samples: fewer reads, 3.7 KiB
+    (4.0, 1, 0),       # more tile texels than sample fetches
+    (32.0, 64, 0),     # 82 x 74 texels of 8 bytes: beyond 75 % of 48 KiB
+    (24.0, 64, 25),    # 66 x 58 x 8 bytes = 29.9 KiB, 0.47 reads per sample fetch
 ])
-def test_gpus_take_the_local_tile_where_it_fits_and_saves_reads(max_radius_px, samples, emitter, expected):
+def test_gpus_take_the_local_tile_where_it_fits_and_saves_reads(max_radius_px, samples, expected):
     from ibao_cl.ibao import tile_apron
 
-    params = IBAOParams.check(max_radius_px=max_radius_px, samples=samples, emitter=emitter, mip_levels=0)
+    params = IBAOParams.check(max_radius_px=max_radius_px, samples=samples, mip_levels=0)
     assert tile_apron(_FakeGPUFrame(), params) == expected
 
 
@@ -294,13 +288,11 @@ RECORDED = [
     pytest.param("vbao-raw", dict(samples=12, radius=1.0), id="vbao-raw"),
     pytest.param("ibao-surfels", {}, id="ibao-surfels"),
     pytest.param("ibao", dict(samples=10, radius=1.2, max_radius_px=9.0), id="ibao"),
-    pytest.param("ibao", dict(samples=10, radius=1.2, max_radius_px=9.0, emitter="front", mip_levels=0),
-                 id="ibao-front"),
+    pytest.param("ibao", dict(samples=10, radius=1.2, max_radius_px=9.0, mip_levels=0), id="ibao-no-chain"),
     pytest.param("ibao", dict(samples=10, radius=1.2, max_radius_px=2.0, mip_levels=4), id="ibao-mip"),
     pytest.param("ibao-mip", dict(mip_levels=2), id="ibao-mip-pass"),
     pytest.param("ibao-tiled", dict(samples=10, radius=1.2, max_radius_px=5.0), id="ibao-tiled"),
-    pytest.param("ibao-tiled", dict(samples=10, radius=1.2, max_radius_px=5.0, emitter="both", mip_levels=0),
-                 id="ibao-tiled-both"),
+    pytest.param("ibao-tiled", dict(samples=10, radius=1.2, max_radius_px=5.0, mip_levels=0), id="ibao-tiled-no-chain"),
     pytest.param("ibao-deinterleave-rows", {}, id="ibao-deinterleave-rows"),
     pytest.param("ibao-deinterleave-columns", {}, id="ibao-deinterleave-columns"),
 ]
@@ -339,7 +331,7 @@ def test_ibao_slots_are_the_sample_instructions_with_padding_rows():
     run = trace_kernel("ibao", depth, WIDE, normals=normals, params=params)
     record = []
     twin = twins.ibao(depth, WIDE, packed, disk_pattern(10), radius=1.2, max_radius_px=9.0, bias=params.bias,
-                      strength=params.strength, combine=params.combine, record=record, filtered=False)
+                      strength=params.strength, record=record, filtered=False)
     _check(run, record, WIDE)
     assert np.array_equal(run.output, twin)
 

@@ -185,19 +185,18 @@ def test_ssao_bad_power_type(power):
 
 
 @pytest.mark.parametrize("scene,kind,given", CASES)
-@pytest.mark.parametrize("samples,radius,max_px,emitter,combine", [
-    (8, 0.8, 32.0, "solid", "sum"), (16, 1.5, 6.0, "both", "sum"), (12, 1.0, 20.0, "front", "product"),
-    (10, 1.2, 24.0, "solid", "product"),
+@pytest.mark.parametrize("samples,radius,max_px,mip_levels", [
+    (8, 0.8, 32.0, 7), (16, 1.5, 6.0, 0), (12, 1.0, 20.0, 0), (10, 1.2, 24.0, 7),
 ])
-def test_ibao_matches_twin(scene, kind, given, samples, radius, max_px, emitter, combine):
+def test_ibao_matches_twin(scene, kind, given, samples, radius, max_px, mip_levels):
     camera = _camera(kind)
     depth, normals = _inputs(scene, camera, given)
     frame, packed = _frame(depth, camera, normals)
     params = IBAOParams.check(radius=radius, samples=samples, max_radius_px=max_px, bias=0.1, strength=1.2,
-                              emitter=emitter, combine=combine, mip_levels=7 if emitter == "solid" else 0)
+                              mip_levels=mip_levels)
     kernel = _run(frame, enqueue_ibao, params)
     twin = twins.ibao(depth, camera, packed, disk_pattern(samples), radius=radius, max_radius_px=max_px,
-                      bias=0.1, strength=1.2, emitter=emitter, combine=combine)
+                      bias=0.1, strength=1.2, mip_levels=mip_levels)
     _assert_close(kernel, twin)
 
 
@@ -211,7 +210,7 @@ def test_ibao_with_the_mip_chain_matches_twin(scene, kind, given, max_px, mip_le
                               pattern="interleaved" if interleaved else "fixed")
     kernel = _run(frame, enqueue_ibao, params)
     twin = twins.ibao(depth, camera, packed, disk_pattern(12), radius=1.3, max_radius_px=max_px, bias=params.bias,
-                      strength=params.strength, combine=params.combine, interleaved=interleaved,
+                      strength=params.strength, interleaved=interleaved,
                       mip_levels=mip_levels)
     _assert_close(kernel, twin)
 

@@ -382,7 +382,7 @@ def ibao_surfel_mip(surfel_depth, surfel_area, levels, record=None):
 
 
 def ibao(depth, camera: Camera, packed, pattern, *, radius, max_radius_px, bias, strength,
-         emitter="solid", combine="sum", form_factor=None, interleaved=None, power=None, record=None,
+         form_factor=None, interleaved=None, power=None, record=None,
          filtered=True, mip_levels=None):
     """Twin of the IBAO pass (section V): surfels, the kernel, the filter; (H, W) float32.
 
@@ -391,7 +391,7 @@ def ibao(depth, camera: Camera, packed, pattern, *, radius, max_radius_px, bias,
     instead and the de-interleaving filter (:func:`ibao_deinterleave`)
     follows.  ``record`` receives the ``ibao`` kernel's fetches (not the
     filter's).  ``form_factor``, ``interleaved``, ``power`` and ``mip_levels`` default to the
-    library's defaults (``mip_levels``: 0 with an emitter other than "solid"); ``filtered=False`` stops before the filter (the ``ibao``
+    library's defaults; ``filtered=False`` stops before the filter (the ``ibao``
     kernel's own output).  ``mip_levels``: samples beyond ``max_radius_px`` read the
     surfel mip chain (:func:`ibao_surfel_mip`) at the level that keeps them within
     ``max_radius_px`` texels, and the region reaches ``max_radius_px 2^mip_levels``.
@@ -402,7 +402,7 @@ def ibao(depth, camera: Camera, packed, pattern, *, radius, max_radius_px, bias,
     form_factor = defaults.form_factor if form_factor is None else form_factor
     interleaved = defaults.pattern == "interleaved" if interleaved is None else interleaved
     power = defaults.power if power is None else power
-    mip_levels = (defaults.mip_levels if emitter == "solid" else 0) if mip_levels is None else mip_levels
+    mip_levels = defaults.mip_levels if mip_levels is None else mip_levels
 
     cam = Cam(camera)
     surfel_depth, surfel_area = ibao_surfels(depth, camera, packed)
@@ -429,8 +429,7 @@ def ibao(depth, camera: Camera, packed, pattern, *, radius, max_radius_px, bias,
         gain_bias = gain * bias
         inv_fade = F(1) / (FADE_WIDTH * radius)
         fade_at = radius * inv_fade
-        product = combine == "product"
-        total = np.ones((h, w), F) if product else np.zeros((h, w), F)
+        total = np.ones((h, w), F)  # prod_q (1 - occ_q)
         if interleaved:
             offsets = interleaved_patterns(len(pattern))[TILE_SLOTS[i % 4, j % 4]]  # (H, W, N, 2)
             offsets = [(offsets[..., k, 0], offsets[..., k, 1]) for k in range(len(pattern))]
@@ -455,9 +454,6 @@ def ibao(depth, camera: Camera, packed, pattern, *, radius, max_radius_px, bias,
             d_q = np.where(inside, d_q, surfel_depth)
             a_q = np.where(inside, a_q, surfel_area)
             use = inside & (d_q > 0)
-            if emitter != "solid":
-                _note(record, NORMALS, use, qx, qy)
-            cy, cx = np.where(inside, qy, i), np.where(inside, qx, j)
             texel = (np.int32(1) << level).astype(F)
             q = cam.unproject((lx.astype(F) + F(0.5)) * texel, (ly.astype(F) + F(0.5)) * texel, d_q)
             to_q = sub(q, p)
@@ -475,15 +471,10 @@ def ibao(depth, camera: Camera, packed, pattern, *, radius, max_radius_px, bias,
                 inv_dist = spread * inv
                 solid = area_pi * dist * inv
             receiver = sat(dot(n_gain, to_q) * inv_dist - gain_bias)
-            if emitter == "solid":
-                orientation = F(1)
-            else:
-                cos_q = dot(oct_decode(packed[cy, cx]), to_q) * inv_dist
-                orientation = sat(-cos_q) if emitter == "front" else vmin(np.abs(cos_q), F(1))
             fade = sat(fade_at - dist * inv_fade)
-            occ = np.where(use, solid * orientation * receiver * fade, F(0))
-            total = total * (F(1) - occ) if product else total + occ
-        occlusion = F(1) - total if product else total
+            occ = np.where(use, solid * receiver * fade, F(0))
+            total = total * (F(1) - occ)
+        occlusion = F(1) - total
         x = sat(F(1) - strength * occlusion)
         eighths = int(round(power * POWER_STEPS))
         accessible = np.ones((h, w), F)

@@ -16,10 +16,8 @@ from .runtime import LaunchShape
 from .tracing import trace_switches
 
 MAX_SAMPLES = 256
-#: Emitter terms of kernels/ibao.cl (IBAO_EMITTER) and ways of combining samples.
-EMITTERS = ("front", "both", "solid")
-COMBINES = ("sum", "product")
-#: Form factors (IBAO_FORM) and sampling patterns (IBAO_INTERLEAVED) of kernels/ibao.cl.
+#: Form factors and sampling patterns of kernels/ibao.cl: the build passes the form factor by name
+#: (IBAO_FORM=IBAO_FORM_DISK, ...) and the pattern as IBAO_INTERLEAVED.
 FORM_FACTORS = ("bunnell", "disk")
 PATTERNS = ("fixed", "interleaved")
 #: Bunnell's saturated receiver gain, with his form factor (the paper's variant).
@@ -37,8 +35,6 @@ GOLDEN_ANGLE = np.pi * (3.0 - np.sqrt(5.0))
 MAX_RADIUS_PX = 4.0
 BIAS = 0.1
 STRENGTH = 0.6
-EMITTER = "solid"
-COMBINE = "product"
 FORM_FACTOR = "disk"
 PATTERN = "interleaved"
 POWER = 1.75
@@ -145,8 +141,6 @@ class IBAOParams:
     max_radius_px: float
     bias: float
     strength: float
-    emitter: str
-    combine: str
     form_factor: str
     pattern: str
     power: float
@@ -154,7 +148,7 @@ class IBAOParams:
 
     @classmethod
     def check(cls, *, radius=1.0, samples=16, max_radius_px=MAX_RADIUS_PX, bias=BIAS, strength=STRENGTH,
-              emitter=EMITTER, combine=COMBINE, form_factor=FORM_FACTOR, pattern=PATTERN,
+              form_factor=FORM_FACTOR, pattern=PATTERN,
               power=POWER, mip_levels=MIP_LEVELS) -> IBAOParams:
         """Checked parameters; the defaults are :func:`ibao`'s (tuned: README, "Defaults")."""
         if form_factor not in FORM_FACTORS:
@@ -162,14 +156,7 @@ class IBAOParams:
         if pattern not in PATTERNS:
             raise InputError(f"pattern must be one of {PATTERNS}, got {pattern!r}")
         power = _checks.eighths("power", power)
-        if emitter not in EMITTERS:
-            raise InputError(f"emitter must be one of {EMITTERS}, got {emitter!r}")
-        if combine not in COMBINES:
-            raise InputError(f"combine must be one of {COMBINES}, got {combine!r}")
         mip_levels = _checks.integer("mip_levels", mip_levels, 0, MAX_MIP_LEVELS)
-        if mip_levels and emitter != "solid":
-            raise InputError(f"mip_levels={mip_levels} needs emitter='solid' (the surfel mip chain holds no "
-                             f"normals), got emitter={emitter!r}")
         return cls(
             radius=_checks.bounded("radius", radius, _checks.RADIUS_RANGE, unit="world units",
                                    hint=_checks.RESCALE_HINT),
@@ -178,8 +165,6 @@ class IBAOParams:
                                           unit="pixels", open_low=True),
             bias=_checks.bounded("bias", bias, _checks.IBAO_BIAS_RANGE, unit="(a cosine)"),
             strength=_checks.bounded("strength", strength, _checks.GAIN_RANGE),
-            emitter=emitter,
-            combine=combine,
             form_factor=form_factor,
             pattern=pattern,
             power=float(power),
@@ -214,9 +199,8 @@ class IBAOParams:
     def defines(self) -> dict:
         return {
             "NS": self.samples,
-            "IBAO_EMITTER": EMITTERS.index(self.emitter),
-            "IBAO_PRODUCT": int(self.combine == "product"),
-            "IBAO_FORM": FORM_FACTORS.index(self.form_factor),
+            "IBAO_FORM": f"IBAO_FORM_{self.form_factor.upper()}",
+            "IBAO_LOCAL_TILE": 0,  # the tile's apron where enqueue_ibao uses it
             "IBAO_INTERLEAVED": int(self.filtered),
             "IBAO_MIP_LEVELS": self.mip_levels,
         }
@@ -362,22 +346,21 @@ def tile_apron(frame: DeviceFrame, params: IBAOParams, tile: bool | None = None)
 
 
 def tile_texel_bytes(params: IBAOParams) -> int:
-    """Local-memory bytes per texel of IBAO's tile: the surfel, and the normal unless the emitter is "solid"."""
-    return 8 + (4 if params.emitter != "solid" else 0)
+    """Local-memory bytes per texel of IBAO's tile: the surfel (depth and area)."""
+    return 8
 
 
 def ibao_trace_stride(frame: DeviceFrame, params: IBAOParams, tile: bool | None = None) -> int:
-    """Trace slots per work-item of the ``ibao`` kernel: its surfel and normal, then per sample (or per tile
-    texel it copies) the surfel and, unless the emitter is "solid", the normal; with the tile and the mip
-    chain then one per sample, its texel where it is not on level 0 (kernels/ibao.cl)."""
+    """Trace slots per work-item of the ``ibao`` kernel: its surfel and normal, then one per sample (or per
+    tile texel it copies); with the tile and the mip chain then one per sample, its texel where it is not on
+    level 0 (kernels/ibao.cl)."""
     apron = tile_apron(frame, params, tile)
-    reads = 1 if params.emitter == "solid" else 2
     if not apron:
-        return 2 + reads * params.samples
+        return 2 + params.samples
     group_w, group_h = frame.ndrange("ibao")[1]
     texels = (group_w + 2 * apron) * (group_h + 2 * apron)
     coarse = params.samples if params.mip_levels else 0  # the tile holds level 0; coarser samples read global
-    return 2 + reads * -(-texels // (group_w * group_h)) + coarse
+    return 2 + -(-texels // (group_w * group_h)) + coarse
 
 
 def enqueue_ibao(frame: DeviceFrame, params: IBAOParams, out, *, surfels=None, tile: bool | None = None, trace=None,
@@ -476,8 +459,6 @@ def ibao(
     max_radius_px: float = MAX_RADIUS_PX,
     bias: float = BIAS,
     strength: float = STRENGTH,
-    emitter: str = EMITTER,
-    combine: str = COMBINE,
     form_factor: str = FORM_FACTOR,
     pattern: str = PATTERN,
     power: float = POWER,
@@ -537,20 +518,11 @@ def ibao(
         surfaces (Bunnell, GPU Gems 2, ch. 14); -10 to 10 (with the disk, a
         bias of 1 or more lets nothing occlude).
     strength : float
-        Multiplier of the combined occlusion (see ``combine``); 0 to 1e6.
+        Multiplier of the combined occlusion, ``A = sat(1 - strength *
+        (1 - prod(1 - occ_q))) ** power`` (the product does not count
+        overlapping occluders twice); 0 to 1e6.
         The defaults' ``bias`` 0.1, strength 0.6 and ``power`` 1.75 were tuned
         together with the mip chain (docs/TUNING.md, "The surfel mip chain").
-    emitter : {"solid", "front", "both"}
-        The surfel's orientation term E: ``"front"`` is Bunnell's clamped
-        cosine of its visible face, ``sat(-n_q . v)``; ``"both"`` lets either
-        face occlude, ``|n_q . v|``; ``"solid"`` (E = 1) treats the depth
-        buffer as the boundary of solid matter, so that occluders whose hidden
-        side faces the pixel -- the underside of a sphere on a floor, a wall
-        seen edge-on from its base -- still occlude (see kernels/ibao.cl).
-    combine : {"sum", "product"}
-        ``A = sat(1 - strength * sum occ_q) ** power``, or with ``"product"``
-        ``A = sat(1 - strength * (1 - prod(1 - occ_q))) ** power``, which does
-        not count overlapping occluders twice.
     form_factor : {"disk", "bunnell"}
         The occlusion of a surfel of area ``A`` at distance ``|v|``:
         ``"disk"``, ``A / (pi |v|^2 + A)`` (a disk facing the pixel on its
@@ -578,7 +550,6 @@ def ibao(
         level's texels, so the region grows to ``max_radius_px * 2**mip_levels``
         pixels (the whole radius R nearer the camera) while each level's
         footprint keeps the cap (kernels/ibao.cl, "The surfel mip chain").
-        Needs ``emitter="solid"``.
     device : str, pyopencl.Device or Runtime, optional
         OpenCL device by name substring (``$IBAO_CL_DEVICE``; default: a GPU,
         else PoCL's CPU device).
@@ -600,7 +571,7 @@ def ibao(
     """
     params = IBAOParams.check(
         radius=radius, samples=samples, max_radius_px=max_radius_px, bias=bias,
-        strength=strength, emitter=emitter, combine=combine, form_factor=form_factor, pattern=pattern,
+        strength=strength, form_factor=form_factor, pattern=pattern,
         power=power, mip_levels=mip_levels,
     )
     return run(enqueue_ibao_method, params, depth, camera, normals, device=device, guard=guard, tag="ibao")
