@@ -109,7 +109,6 @@ typedef CAT(uint, LANES) vuint;
  * below; other targets (GPUs, other OpenCL CPU runtimes) keep the per-lane loads.
  * The builtins take a flat address: on a CPU every address space is one. */
 #if LANES == 16 && IBAO_POCL_BUILTINS && defined(__AVX512F__)
-#define HW_GATHER 1
 typedef float __attribute__((vector_size(64))) hw_v16sf;
 typedef int __attribute__((vector_size(64))) hw_v16si;
 typedef int __attribute__((vector_size(32))) hw_v8si;
@@ -153,10 +152,10 @@ inline float16 hw_gather_pairs(const ulong base, const int8 index) {
 #elif (LANES == 8 || LANES == 16) && IBAO_POCL_BUILTINS && defined(__AVX2__)
 /* Hardware gathers on AVX2 hosts (8- and 16-lane PoCL builds), for float2 texels only: clang's AVX2
  * builtin gathers 4 of them as doubles per vgatherdpd (ymm), the same loads as the per-lane ones (every
- * lane, mask all ones), so the same bits -- measured 1.12x on IBAO's sampling loop on a Zen 3 EPYC.  Its
+ * lane, mask all ones), so the same bits -- on a Zen 3 EPYC no faster within the noise (1.00x / 0.98x
+ * for IBAO in two runs), kept for AVX2 hosts whose gathers are not microcoded.  Its
  * 4-byte vgatherdps was slower there than the per-lane loads (0.89x on SSAO; docs/PERFORMANCE.md), so
  * GATHER_F and GATHER_U stay per lane. */
-#define HW_GATHER 1
 typedef int __attribute__((vector_size(16))) hw_v4si;
 typedef double __attribute__((vector_size(32))) hw_v4df;
 /* OpenCL vectors and the builtin's vector types share their bits, not their type. */
@@ -196,7 +195,6 @@ inline float8 hw_gather4_pairs(const ulong base, const int4 index) {
     } while (0)
 #endif
 #else
-#define HW_GATHER 0
 #define GATHER_F(p, i) GATHER(vfloat, p, i, )
 #define GATHER_U(p, i) GATHER(vuint, p, i, )
 #define GATHER_PAIR(p, i, first, second)                                      \

@@ -391,9 +391,13 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
  * taps it uses (READ_TAP): same values where used, masked alike.
  * Empty pixels neither contribute nor change (A = 1).
  */
-#define FILTER_TAPS 5
+/* FILTER_TAPS taps, the two at the ends weighing FILTER_END_WEIGHT and the others 1: the host's
+ * DEINTERLEAVE_TAPS (ibao_cl/ibao.py), the one place they are written. */
+#if !defined(FILTER_TAPS) || !defined(FILTER_END_WEIGHT)
+#error "ibao.cl needs FILTER_TAPS and FILTER_END_WEIGHT from the host (ibao_cl/ibao.py, DEINTERLEAVE_TAPS)"
+#endif
 
-inline float tap_weight(const int t) { return (t == 0 || t == FILTER_TAPS - 1) ? 0.5f : 1.0f; }
+inline float tap_weight(const int t) { return (t == 0 || t == FILTER_TAPS - 1) ? FILTER_END_WEIGHT : 1.0f; }
 
 /* Tap t (q's depth d_q and AO a_q, `inside` the image) into the sums: its weight is
  * tap_weight(t) times the depth term (common.h, depth_weight), 0 where q has no surface. */

@@ -105,7 +105,8 @@ def test_bad_ssao_parameters(kwargs, message):
 
 @pytest.mark.parametrize("args,kwargs,message", [
     ((np.ones((12, 16)), np.ones((12, 15))), {}, "depth has shape"),
-    ((np.ones((12, 16)), DEPTH), {"radius": 9}, "radius must be between 1 and 8"),
+    ((np.ones((12, 16)), DEPTH), {"blur_radius": 9}, "blur_radius must be between 1 and 8"),
+    ((np.ones((12, 16)), DEPTH), {"radius": 2}, "unexpected keyword argument .radius."),  # the AO radius: not a filter's
     ((np.ones((12, 16)), DEPTH), {"sigma": 0.0}, r"sigma must be a finite number in \[0.001, 1000\] pixels"),
     ((np.ones((12, 16)), DEPTH), {"sigma": 1e-200}, r"sigma must be a finite number in \[0.001, 1000\] pixels"),
     ((np.ones((12, 16)), DEPTH), {"depth_tolerance": 1e-40}, TOLERANCE_RANGE),

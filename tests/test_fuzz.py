@@ -170,7 +170,7 @@ def _params(rng, method, depth_scale, wrong):
 
     if method == "bilateral":
         return dict(
-            radius=int(rng.integers(1, 5)) if wrong != "radius" else _pick(rng, (0, 9, -1)),
+            blur_radius=int(rng.integers(1, 5)) if wrong != "blur_radius" else _pick(rng, (0, 9, -1)),
             sigma=None if rng.random() < 0.5 else pick("sigma", _checks.SIGMA_RANGE, log=True,
                                                        outside=(0.0, 1e-4, 1e4)),
             depth_tolerance=pick("depth_tolerance", _checks.TOLERANCE_RANGE, typical=0.1, log=True,
@@ -209,7 +209,7 @@ PARAMETERS = {
     "ibao": ("radius", "max_radius_px", "bias", "strength"),
     "ssao": ("radius", "bias", "intensity", "depth_tolerance"),
     "ssao-raw": ("radius", "bias", "intensity"),
-    "bilateral": ("radius", "sigma", "depth_tolerance", "normal_power"),
+    "bilateral": ("blur_radius", "sigma", "depth_tolerance", "normal_power"),
     **{name: ("radius",) for name in HORIZON},
     "ssrt": ("radius",),
 }
@@ -287,7 +287,7 @@ def params_out_of_range(method: str, params: dict) -> set:
         "intensity": lambda v: _outside(v, _checks.GAIN_RANGE),
     }
     if method == "bilateral":
-        checks.update(radius=lambda v: not 1 <= v <= 8, normal_power=lambda v: not 0 <= v <= 64)
+        checks.update(blur_radius=lambda v: not 1 <= v <= 8, normal_power=lambda v: not 0 <= v <= 64)
     else:
         checks["radius"] = lambda v: _outside(v, _checks.RADIUS_RANGE)
         bias_range = _checks.IBAO_BIAS_RANGE if method == "ibao" else _checks.SSAO_BIAS_RANGE

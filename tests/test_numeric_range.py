@@ -132,7 +132,7 @@ EDGE_PARAMS = {
     "ssao-raw": [dict(radius=_checks.RADIUS_RANGE[0]), dict(radius=_checks.RADIUS_RANGE[1]),
                  dict(bias=_checks.SSAO_BIAS_RANGE[1], intensity=_checks.GAIN_RANGE[1])],
     "bilateral": [dict(depth_tolerance=_checks.TOLERANCE_RANGE[0], sigma=_checks.SIGMA_RANGE[0]),
-                  dict(depth_tolerance=_checks.TOLERANCE_RANGE[1], sigma=_checks.SIGMA_RANGE[1], radius=8),
+                  dict(depth_tolerance=_checks.TOLERANCE_RANGE[1], sigma=_checks.SIGMA_RANGE[1], blur_radius=8),
                   dict(normal_power=64)],
 }
 

@@ -92,7 +92,7 @@ def test_bilateral_keeps_range_and_empty_pixels(scene, radius, tolerance):
     depth, _, _ = scene
     rng = np.random.default_rng(0)
     ao = rng.uniform(0.0, 1.0, depth.shape).astype(np.float32)
-    out = ibao_cl.bilateral(ao, depth, radius=radius, depth_tolerance=tolerance)
+    out = ibao_cl.bilateral(ao, depth, blur_radius=radius, depth_tolerance=tolerance)
     assert out.dtype == np.float32 and np.all(np.isfinite(out))
     empty = ~(np.isfinite(depth) & (depth > 0))
     assert np.all(out[empty] == 1.0)

@@ -46,7 +46,7 @@ def _registered(name: str):
 METHODS = {
     **{name: _registered(name) for name in methods.METHODS},
     "bilateral": lambda d, cam, r, n, dev: ibao_cl.bilateral(
-        np.clip(d - 1.8, 0.0, 1.0), d, radius=1 + n % 3, depth_tolerance=r, device=dev),
+        np.clip(d - 1.8, 0.0, 1.0), d, blur_radius=1 + n % 3, depth_tolerance=r, device=dev),
 }
 
 

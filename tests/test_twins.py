@@ -240,7 +240,7 @@ def test_bilateral_matches_twin(scene, radius, tolerance, normal_power):
     rng = np.random.default_rng(3)
     noisy = rng.uniform(0.2, 1.0, depth.shape).astype(np.float32)
     ao_in, copied = frame.runtime.upload_image("test:noisy", noisy, frame.shape)
-    params = BilateralParams.check(radius=radius, depth_tolerance=tolerance, normal_power=normal_power)
+    params = BilateralParams.check(blur_radius=radius, depth_tolerance=tolerance, normal_power=normal_power)
     rt = frame.runtime
     out = rt.buffer("test:out", frame.shape.padded_pixels * 4)
     done = enqueue_bilateral(frame, params, ao_in, out, wait_for=[copied])
@@ -264,7 +264,7 @@ def test_bilateral_row_loads_match_twin_bit_for_bit(lanes, radius, tolerance, no
     noisy = np.random.default_rng(11).uniform(0.0, 1.0, depth.shape).astype(np.float32)
     rt = frame.runtime
     ao_in, copied = rt.upload_image("test:noisy", noisy, frame.shape)
-    params = BilateralParams.check(radius=radius, depth_tolerance=tolerance, normal_power=normal_power)
+    params = BilateralParams.check(blur_radius=radius, depth_tolerance=tolerance, normal_power=normal_power)
     out = rt.buffer("test:out", frame.shape.padded_pixels * 4)
     done = enqueue_bilateral(frame, params, ao_in, out, wait_for=[copied])
     kernel = rt.download_image(out, frame.shape, wait_for=[done])

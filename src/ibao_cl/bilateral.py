@@ -37,18 +37,18 @@ def spatial_weights(radius: int, sigma: float) -> np.ndarray:
 class BilateralParams:
     """Checked parameters of one bilateral pass (see :func:`bilateral`)."""
 
-    radius: int
+    blur_radius: int  #: half-width of the window, pixels (``radius`` is the AO radius everywhere else)
     sigma: float
     depth_tolerance: float
     normal_power: int
 
     @classmethod
-    def check(cls, *, radius=RADIUS, sigma=None, depth_tolerance=DEPTH_TOLERANCE,
+    def check(cls, *, blur_radius=RADIUS, sigma=None, depth_tolerance=DEPTH_TOLERANCE,
               normal_power=NORMAL_POWER) -> BilateralParams:
-        radius = _checks.integer("radius", radius, 1, MAX_RADIUS)
+        blur_radius = _checks.integer("blur_radius", blur_radius, 1, MAX_RADIUS)
         return cls(
-            radius=radius,
-            sigma=float(radius) if sigma is None else _checks.bounded("sigma", sigma, _checks.SIGMA_RANGE,
+            blur_radius=blur_radius,
+            sigma=float(blur_radius) if sigma is None else _checks.bounded("sigma", sigma, _checks.SIGMA_RANGE,
                                                                       unit="pixels"),
             depth_tolerance=_checks.bounded("depth_tolerance", depth_tolerance, _checks.TOLERANCE_RANGE,
                                             unit="(relative depth step)"),
@@ -59,16 +59,16 @@ class BilateralParams:
 def bilateral_trace_stride(frame: DeviceFrame, params: BilateralParams) -> int:
     """Trace slots per work-item of the filter: its own depth (and normal), then depth, AO (and normal) per neighbour."""
     own, reads = (2, 3) if params.normal_power > 0 else (1, 2)
-    return own + reads * (2 * params.radius + 1) ** 2
+    return own + reads * (2 * params.blur_radius + 1) ** 2
 
 
 def enqueue_bilateral(frame: DeviceFrame, params: BilateralParams, ao_in, out, *, trace=None, wait_for=None):
     """Enqueue the filter of device image ``ao_in`` into ``out`` (both pitched like ``frame``)."""
     rt = frame.runtime
-    defines = frame.defines("bilateral", RADIUS=params.radius, NORMAL_POWER=params.normal_power)
+    defines = frame.defines("bilateral", RADIUS=params.blur_radius, NORMAL_POWER=params.normal_power)
     trace_args = trace_switches(defines, trace, bilateral_trace_stride(frame, params))
     kernel = rt.kernel("bilateral.cl", "bilateral", defines)
-    weights = rt.constant("bilateral:spatial", spatial_weights(params.radius, params.sigma))
+    weights = rt.constant("bilateral:spatial", spatial_weights(params.blur_radius, params.sigma))
     s = frame.shape
     return rt.run(
         kernel, frame.ndrange("bilateral"),
@@ -82,7 +82,7 @@ def method_filter(*, blur_radius=RADIUS, depth_tolerance=DEPTH_TOLERANCE, sigma=
                   normal_power=METHOD_NORMAL_POWER) -> BilateralParams:
     """The filter as the filtered methods run it, in their keywords (``blur_radius`` is its window)."""
     blur_radius = _checks.integer("blur_radius", blur_radius, 1, MAX_RADIUS)
-    return BilateralParams.check(radius=blur_radius, sigma=sigma, depth_tolerance=depth_tolerance,
+    return BilateralParams.check(blur_radius=blur_radius, sigma=sigma, depth_tolerance=depth_tolerance,
                                  normal_power=normal_power)
 
 
@@ -122,7 +122,7 @@ def bilateral(
     ao: np.ndarray,
     depth: np.ndarray,
     *,
-    radius: int = RADIUS,
+    blur_radius: int = RADIUS,
     sigma: float | None = None,
     depth_tolerance: float = DEPTH_TOLERANCE,
     normals: np.ndarray | None = None,
@@ -131,7 +131,7 @@ def bilateral(
 ) -> np.ndarray:
     """Edge-preserving blur of a noisy AO image guided by depth (paper section IV, Fig. 3).
 
-    Each output pixel is the weighted mean of its ``(2 radius + 1)^2``
+    Each output pixel is the weighted mean of its ``(2 blur_radius + 1)^2``
     window; a neighbour's weight is a spatial Gaussian times Tukey's biweight
     of the relative depth difference ``|d_q - d_p| / d_p``, which is exactly
     zero beyond ``depth_tolerance`` -- the filter never blurs across an edge.
@@ -145,11 +145,12 @@ def bilateral(
         Linear view depth in world units, float, surfaces within [1e-4, 1e6]
         (as for :func:`ibao_cl.ibao`); pixels without a surface (inf, NaN,
         <= 0) are neither used nor changed (their output is 1).
-    radius : int
-        Half-width of the window in pixels, 1 to 8 (2 covers SSAO's 4x4 tile).
+    blur_radius : int
+        Half-width of the window in pixels, 1 to 8 (2 covers SSAO's 4x4 tile);
+        the methods' ``blur_radius`` (``radius`` is always the AO radius).
     sigma : float, optional
         Standard deviation of the spatial Gaussian in pixels (default
-        ``radius``), 1e-3 to 1e3.
+        ``blur_radius``), 1e-3 to 1e3.
     depth_tolerance : float
         Relative depth difference (unitless) at which a neighbour's weight
         reaches zero; 1e-6 to 1e6.
@@ -174,7 +175,7 @@ def bilateral(
     ao = _checks.accessibility_image(ao, "ao")
     depth = _checks.depth_image(depth)
     _checks.check_same_shape("depth", depth, "ao", ao.shape)
-    params = BilateralParams.check(radius=radius, sigma=sigma, depth_tolerance=depth_tolerance,
+    params = BilateralParams.check(blur_radius=blur_radius, sigma=sigma, depth_tolerance=depth_tolerance,
                                    normal_power=normal_power)
     if normals is None:  # the normal term needs normals; without them the filter is depth-only
         params = replace(params, normal_power=0)
