@@ -55,7 +55,7 @@ import time
 import numpy as np
 
 import ibao_cl
-from ibao_cl import dataset, methods
+from ibao_cl import dataset, jobs, methods
 from ibao_cl.frame import upload_frame
 
 
@@ -170,12 +170,12 @@ def file_job_runs(args, camera, params, tmp: str, client) -> dict:
     import ibao_cl.dask as idask
 
     inputs = os.path.join(tmp, "exr")
-    spec = dataset.CameraSpec(fx=camera.fx, fy=camera.fy, cx=camera.cx, cy=camera.cy)
+    spec = jobs.CameraSpec(fx=camera.fx, fy=camera.fy, cx=camera.cx, cy=camera.cy)
     seconds = {}
     for label in ("file_local", "file_dask"):
         out = os.path.join(tmp, label)
         shutil.rmtree(out, ignore_errors=True)
-        job = dataset.FileJob.plan([inputs], out, method=args.method, params=params, camera=spec)
+        job = jobs.FileJob.plan([inputs], out, method=args.method, params=params, camera=spec)
         start = time.perf_counter()
         summary = job.run(args.device) if label == "file_local" else idask.run_file_job(job, client,
                                                                                          device=args.device)

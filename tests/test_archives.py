@@ -26,7 +26,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from ibao_cl import scenes
+from ibao_cl import meshfile, scenes
 from ibao_cl.errors import InputError, ResourceError
 
 MEMORY_BOUND_MB = 100
@@ -303,7 +303,7 @@ def test_a_member_never_yields_more_than_it_declares(tmp_path, bomb_stream):
     stream, crc = bomb_stream
     path = write(tmp_path, "lying.zip", [member("big.obj", stream=stream, size=1000, crc=crc)])
     with zipfile.ZipFile(path) as archive:
-        reader = scenes._ArchiveReader(str(path), archive, 1 << 20)
+        reader = meshfile._ArchiveReader(str(path), archive, 1 << 20)
         with pytest.raises(InputError, match="Bad CRC-32"):
             reader.read("big.obj")  # zipfile stops at the declared 1000 bytes, then checks the CRC
     assert reader.used == 0
@@ -340,7 +340,7 @@ def test_zip64_end_record_counts(tmp_path):
     locator = struct.pack("<4sIQI", b"PK\x06\x07", 0, end, 1)
     path = tmp_path / "zip64.zip"
     path.write_bytes(classic[:end] + record + locator + classic[end:])
-    assert scenes._directory_extent(str(path)) == (20_001, directory_size)
+    assert meshfile._directory_extent(str(path)) == (20_001, directory_size)
     with pytest.raises(ResourceError, match="declares 20001 members"):
         scenes.load(path)
 

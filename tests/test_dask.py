@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import ibao_cl
-from ibao_cl import cli, dataset, methods
+from ibao_cl import cli, jobs, methods
 from ibao_cl.io import read_depth, write_image
 
 da = pytest.importorskip("dask.array", reason='the dask extra is not installed (pip install ".[dask]")')
@@ -90,7 +90,7 @@ def shots(tmp_path, frames):
 def test_file_job_on_the_cluster_is_resumable_and_skips_a_corrupt_frame(client, shots, frames, rt, tmp_path):
     (shots / "0006.exr").write_bytes(b"corrupt")
     out = tmp_path / "ao"
-    job = dataset.FileJob.plan([str(shots)], str(out), params={"radius": 1.0, "samples": 16})
+    job = jobs.FileJob.plan([str(shots)], str(out), params={"radius": 1.0, "samples": 16})
     summary = idask.run_file_job(job, client, frames_per_task=3)
     assert (summary.total, summary.written, summary.complete) == (12, 11, 0)
     assert [name for name, _ in summary.failed] == ["0006.exr"] and "could not be read" in summary.failed[0][1]
@@ -99,7 +99,7 @@ def test_file_job_on_the_cluster_is_resumable_and_skips_a_corrupt_frame(client, 
             np.testing.assert_array_equal(read_depth(out / f"{k:04d}.exr"),
                                           ibao_cl.ibao(f, CAMERA, radius=1.0, samples=16, device=rt))
     os.remove(out / "0002.exr")
-    summary = idask.run_file_job(dataset.FileJob.plan([str(shots)], str(out), params={"radius": 1.0, "samples": 16}),
+    summary = idask.run_file_job(jobs.FileJob.plan([str(shots)], str(out), params={"radius": 1.0, "samples": 16}),
                                  client)
     assert (summary.written, summary.complete, len(summary.failed)) == (1, 10, 1)  # the removed one, then 6 again
     assert set(client.run(idask.runtimes_built).values()) == {1}

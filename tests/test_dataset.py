@@ -184,6 +184,9 @@ def test_stopping_early_frees_the_device_threads_which_the_next_run_reuses(frame
     threads = {t for t in threading.enumerate() if t.name.startswith("ibao_cl-dataset")}
     for _ in range(3):  # one call after another: the same device threads (their queues and buffers) serve them
         assert len(list(ibao_cl.map_frames(frames[:3], CAMERA, devices=[rt, second], **PARAMS))) == 3
+        deadline = time.monotonic() + 30  # a run's threads go back to the pool just after its last frame
+        while dataset._POOL.busy and time.monotonic() < deadline:
+            time.sleep(0.01)
     assert {t for t in threading.enumerate() if t.name.startswith("ibao_cl-dataset")} == threads
     del iterator, second
     import gc

@@ -26,7 +26,7 @@ __version__ = "0.1.0"
 
 # Parts that need the "full" extra (trimesh, embreex, OpenImageIO, scikit-image) load on first use,
 # so that a core install (numpy + pyopencl) imports without them.
-_LAZY_MODULES = ("scenes", "gbuffer", "reference", "io", "metrics", "quality", "methods", "bench", "dask")
+_LAZY_MODULES = ("scenes", "meshfile", "gbuffer", "reference", "io", "metrics", "quality", "methods", "bench", "dask")
 _LAZY_NAMES = {"render_gbuffer": "gbuffer", "reference_ao": "reference", "GBuffer": "gbuffer"}
 
 

@@ -467,7 +467,7 @@ def _cmd_apply(args) -> int:
     if args.camera_json is not None:
         if any(getattr(args, k) is not None for k in ("fov", "fx", "fy", "cx", "cy")) or args.orthographic:
             raise UsageError("give the camera either with flags (--fov, --fx, ...) or with --camera-json, not both")
-        from .dataset import CameraSpec
+        from .jobs import CameraSpec
 
         camera = CameraSpec.from_json(args.camera_json).camera(raw.shape)
     else:
@@ -501,7 +501,7 @@ def _check_not_the_input(out: str, depth_file: str) -> None:
 
 def _apply_dataset(args) -> int:
     """apply --out-dir: every frame of the inputs, resumable, on --devices or a Dask cluster (ibao_cl.dataset)."""
-    from .dataset import CameraSpec, Conversion, FileJob, Progress
+    from .jobs import CameraSpec, Conversion, FileJob, Progress
 
     if args.out is not None:
         raise UsageError("give --out (one output file) or --out-dir (a folder for a dataset's outputs), not both")

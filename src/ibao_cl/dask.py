@@ -9,7 +9,7 @@
   Composable with the rest of the user's graph; computed wherever the graph
   is (threads, processes, a distributed cluster).
 - :func:`run_file_job`: ``apply --out-dir ... --dask ADDRESS`` -- the frames
-  of a :class:`ibao_cl.dataset.FileJob` that are not complete, in tasks of a
+  of a :class:`ibao_cl.jobs.FileJob` that are not complete, in tasks of a
   few consecutive frames on a distributed cluster (``tcp://host:8786``, or
   ``local:N`` for a ``LocalCluster`` of N worker processes).  Workers read
   the inputs and write the outputs themselves (the paths must be the same on
@@ -29,7 +29,7 @@ import weakref
 
 import numpy as np
 
-from . import dataset
+from . import dataset, jobs
 from .errors import InputError, InputTypeError
 
 EXTRA_HINT = 'pip install "ibao_cl[dask]"  (dask[array] and distributed)'
@@ -187,15 +187,15 @@ def cluster_client(address: str):
     return client, None
 
 
-def _task(job: dataset.FileJob, frames: list, device) -> list:
+def _task(job: jobs.FileJob, frames: list, device) -> list:
     """A worker's share: compute and write ``frames``; their records (the client logs them)."""
     rt = worker_runtime(device)
     return list(job.compute(frames, [rt]))
 
 
-def run_file_job(job: dataset.FileJob, client, *, device: str | None = None, strict: bool = False,
-                 progress: dataset.Progress | None = None, frames_per_task: int = FRAMES_PER_TASK
-                 ) -> dataset.JobSummary:
+def run_file_job(job: jobs.FileJob, client, *, device: str | None = None, strict: bool = False,
+                 progress: jobs.Progress | None = None, frames_per_task: int = FRAMES_PER_TASK
+                 ) -> jobs.JobSummary:
     """Compute ``job``'s frames that are not complete on the cluster of ``client``; the summary.
 
     ``client`` is a ``distributed.Client`` (or an address for
@@ -210,7 +210,7 @@ def run_file_job(job: dataset.FileJob, client, *, device: str | None = None, str
         owned = (client, cluster)
     try:
         todo, done = job.pending()
-        books = dataset.Bookkeeper(job, len(job.frames), len(done), strict, progress)
+        books = jobs.Bookkeeper(job, len(job.frames), len(done), strict, progress)
         books.summary.devices = [f"{len(client.scheduler_info().get('workers', {}))} Dask workers"]
         if todo:
             import os
