@@ -16,13 +16,13 @@ import json
 import os
 import shutil
 import sys
-import time
 
 import numpy as np
 
 from . import methods as registry
 from .errors import DeviceError, InputError, NoDeviceError
 from .methods import KERNELS, METHODS
+from .progress import Progress, started
 
 #: Float formats that keep linear depth (no clipping to [0, 1], +inf for "no surface").
 DEPTH_FORMATS = (".exr", ".tif", ".tiff", ".pfm", ".npy")
@@ -188,53 +188,6 @@ def _mesh_scene(mesh, name: str, eye, target, up):
     from . import scenes
 
     return scenes.from_mesh(mesh, eye=eye, target=target, name=name, **({} if up is None else {"up": up}))
-
-
-class _Progress:
-    """Progress of a long step: a tqdm bar on a terminal, elsewhere a log line on stderr every tenth."""
-
-    def __init__(self, desc: str, total: int | None = None, unit: str = "step"):
-        self.desc, self.total, self.unit = desc, total, unit
-        self.done, self.logged, self.started = 0, -1, time.monotonic()
-        self.bar = None
-        self.tty = sys.stderr.isatty()
-
-    def update(self, count: int = 1) -> None:
-        self.set(self.done + count)
-
-    def callback(self, done: int, total: int) -> None:
-        """As ``progress(done, total)`` for :func:`ibao_cl.reference.reference_ao`."""
-        self.total = total
-        self.set(done)
-
-    def set(self, done: int) -> None:
-        if self.tty:
-            self._bar().update(done - self.done)
-        elif self.total:
-            tenth = min(10, 10 * done // self.total)
-            if tenth > self.logged:
-                self.logged = tenth
-                print(f"{self.desc}: {done}/{self.total} ({100 * done // self.total} %), "
-                      f"{time.monotonic() - self.started:.0f} s", file=sys.stderr, flush=True)
-        self.done = done
-
-    def _bar(self):
-        if self.bar is None:
-            from tqdm import tqdm
-
-            self.bar = tqdm(total=self.total, desc=self.desc, unit=self.unit, leave=False)
-        self.bar.total = self.total
-        return self.bar
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
-
-
-def _progress(total: int, desc: str) -> _Progress:
-    progress = _Progress(desc, total)
-    progress.set(0)
-    return progress
 
 
 def _write_json(path, data) -> None:
@@ -424,7 +377,7 @@ def _render_ao(args, scene, camera, gb, wide_gb, guard):
                                                 samples=args.samples, device=args.device, guard=guard)
     from .reference import reference_ao
 
-    progress = _Progress("reference AO", unit="px")
+    progress = Progress("reference AO", unit="px")
     ao = reference_ao(scene.mesh, camera, scene.pose, radius=scene.radius, rays=args.rays, gbuffer=gb,
                       progress=progress.callback)
     progress.close()
@@ -501,7 +454,7 @@ def _check_not_the_input(out: str, depth_file: str) -> None:
 
 def _apply_dataset(args) -> int:
     """apply --out-dir: every frame of the inputs, resumable, on --devices or a Dask cluster (ibao_cl.dataset)."""
-    from .jobs import CameraSpec, Conversion, FileJob, Progress
+    from .jobs import CameraSpec, Conversion, FileJob
 
     if args.out is not None:
         raise UsageError("give --out (one output file) or --out-dir (a folder for a dataset's outputs), not both")
@@ -514,7 +467,7 @@ def _apply_dataset(args) -> int:
                        camera_json=args.camera_json,
                        conversion=Conversion(args.depth_kind, args.near, args.far, args.channel, args.scale))
     names = _name_list(args.devices) if args.devices else None
-    progress = Progress("apply")
+    progress = Progress("apply", unit="frame")
     if args.dask:
         if names is not None and len(names) > 1:
             raise UsageError("with --dask each worker runs one device: name it with --device (or set "
@@ -586,7 +539,7 @@ def _cmd_compare(args) -> int:
     from .quality import contact_sheet, evaluate, figures_table, pareto_chart
 
     scene = _scene(args)
-    progress = _Progress("reference AO", unit="px")
+    progress = Progress("reference AO", unit="px")
     evaluation = evaluate(scene, size=args.size, methods=methods, samples=args.samples, rays=args.rays,
                           device=args.device, progress=progress.callback, time_repeats=args.time_repeats,
                           guard_band=args.guard_band)
@@ -680,7 +633,7 @@ def _profile_runs(args, scene, methods: list, poses: list):
     camera = scene.camera(*args.size)
     gb = render_gbuffer(scene.mesh, camera, scene.pose)
     reports, paths = {}, {}
-    progress = _progress(len(methods) * (1 + len(poses)), "profile")
+    progress = started(len(methods) * (1 + len(poses)), "profile")
     for name in methods:
         prof = profile(name, gb.depth, camera, normals=gb.normals, preset=args.preset, samples=args.samples,
                        radius=scene.radius, device=args.device)
@@ -746,7 +699,7 @@ def _cmd_bench(args) -> int:
     _check_bench_size(suite, path_frames)
     _check_device(args, suite.size)
     with _output_folder(args.out):
-        progress = _progress(bench.steps(suite, path_frames, args.profile), "bench")
+        progress = started(bench.steps(suite, path_frames, args.profile), "bench")
         report = bench.run_suite(suite, device=args.device, profile=args.profile, progress=progress.update)
         progress.close()
         json_path, png_path = os.path.join(args.out, "bench.json"), os.path.join(args.out, "bench.png")

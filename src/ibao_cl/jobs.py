@@ -9,7 +9,7 @@ with the job it belongs to (method, parameters, camera, input file and its
 stat) and the output's own size and mtime (:class:`Bookkeeper`), so that a
 rerun skips exactly the outputs that are complete for the same job and
 redoes the rest.  The frames run through :mod:`ibao_cl.dataset`'s
-multi-device engine; :class:`Progress` reports them.
+multi-device engine; :class:`ibao_cl.progress.Progress` reports them.
 """
 
 from __future__ import annotations
@@ -23,7 +23,6 @@ import json
 import math
 import os
 import re
-import sys
 import time
 from dataclasses import dataclass, field
 from typing import Iterable, Iterator
@@ -35,6 +34,7 @@ from .dataset import (COMPLETE_LOG, FRAME_EXTENSIONS, MAX_IMAGE_CHANNELS, OUTPUT
                       STACK_FRAME_EXTENSION, _Engine, _Item, _open_stack, _plan, _stack_length, check_no_links,
                       resolve_devices)
 from .errors import DeviceError, InputError
+from .progress import Progress
 from .runtime import Runtime
 
 __all__ = ["CameraSpec", "Conversion", "FileJob", "FrameRecord", "JobSummary", "Progress", "Bookkeeper"]
@@ -591,50 +591,3 @@ class Bookkeeper:
         if self.progress is not None:
             self.progress.close()
         return self.summary
-
-
-class Progress:
-    """Frames done, frames/s and ETA: a tqdm bar on a terminal, elsewhere a line on stderr every tenth."""
-
-    def __init__(self, desc: str = "apply", stream=None):
-        self.desc, self.stream = desc, stream if stream is not None else sys.stderr
-        self.tty = getattr(self.stream, "isatty", lambda: False)()
-        self.total = self.done = self.failed = 0
-        self.logged, self.started, self.bar = -1, time.perf_counter(), None
-
-    def start(self, total: int) -> None:
-        self.total, self.started = total, time.perf_counter()
-        if self.tty and total:
-            from tqdm import tqdm
-
-            self.bar = tqdm(total=total, desc=self.desc, unit="frame", file=self.stream, leave=False, smoothing=0.1)
-
-    def update(self, count: int = 1, *, failed: bool = False) -> None:
-        self.done += count
-        self.failed += int(failed)
-        if self.bar is not None:
-            self.bar.update(count)
-            if self.failed:
-                self.bar.set_postfix(failed=self.failed, refresh=False)
-            return
-        if self.total:
-            tenth = min(10, 10 * self.done // self.total)
-            if tenth > self.logged:
-                self.logged = tenth
-                elapsed = time.perf_counter() - self.started
-                rate = self.done / elapsed if elapsed > 0 else 0.0
-                eta = (self.total - self.done) / rate if rate > 0 else float("nan")
-                print(f"{self.desc}: {self.done}/{self.total} frames ({100 * self.done // self.total} %), "
-                      f"{rate:.2f} frames/s, ETA {eta:.0f} s" + (f", {self.failed} failed" if self.failed else ""),
-                      file=self.stream, flush=True)
-
-    def message(self, text: str) -> None:
-        if self.bar is not None:
-            self.bar.write(f"{self.desc}: {text}", file=self.stream)
-        else:
-            print(f"{self.desc}: {text}", file=self.stream, flush=True)
-
-    def close(self) -> None:
-        if self.bar is not None:
-            self.bar.close()
-            self.bar = None
