@@ -64,7 +64,7 @@ import numpy as np
 import trimesh
 
 from ibao_cl import metrics
-from ibao_cl.camera import Camera, look_at
+from ibao_cl.camera import Camera, crop_guard, look_at
 from ibao_cl.gbuffer import render_gbuffer
 from ibao_cl.methods import METHODS as REGISTRY
 from ibao_cl.methods import method as lookup_method
@@ -283,8 +283,7 @@ class Case:
     @property
     def view_depth(self) -> np.ndarray:
         """The depth of the view itself (without the guard band)."""
-        gy, gx = self.guard
-        return self.depth[gy:self.depth.shape[0] - gy, gx:self.depth.shape[1] - gx]
+        return crop_guard(self.depth, self.guard)
 
 
 def reference_path(cache: Path, scene: SuiteScene, view: View, size, radius: float, rays: int,

@@ -20,7 +20,7 @@ from ibao_cl import methods as registry
 from ibao_cl.frame import DeviceFrame, upload_frame
 from ibao_cl.ibao import IBAOParams, enqueue_ibao, enqueue_surfels, surfel_buffer
 from ibao_cl.runtime import Runtime, get_runtime
-from ibao_cl.timing import Timing, span_ms
+from ibao_cl.timing import measure_interleaved, span_ms
 
 from .ceilings import measure_ceilings
 from ibao_cl.quality import pareto_front
@@ -80,19 +80,10 @@ def sweep(suite: Suite, rt: Runtime, gb, camera, radius: float, progress) -> lis
     """Device time of every (method, samples) point, in interleaved rounds; and the library call's wall time."""
     frame = upload_frame(gb.depth, camera, gb.normals, device=rt, tag="bench")
     points = [(m, n) for n in suite.samples for m in suite.methods]
-    pipelines = {p: pipeline(frame, p[0], p[1], radius) for p in points}
-    for pipe in pipelines.values():
-        for _ in range(suite.warmup):
-            span_ms(pipe())
-        progress(1)
-    samples = {p: [] for p in points}
-    for _ in range(suite.repeats):
-        for p in points:
-            samples[p].append(span_ms(pipelines[p]()))
-            progress(1)  # step by step, so that a log line marks every tenth
+    timings = measure_interleaved([pipeline(frame, name, n, radius) for name, n in points], repeats=suite.repeats,
+                                  warmup=suite.warmup, progress=lambda: progress(1))  # a log line every tenth
     results = []
-    for (name, n), times in samples.items():
-        timing = Timing(tuple(times))
+    for (name, n), timing in zip(points, timings):
         wall = _wall_ms(name, gb, camera, n, radius, rt, suite.wall_repeats)
         results.append({
             "method": name, "samples": n, "width": camera.width, "height": camera.height,

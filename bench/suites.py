@@ -19,6 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 
 from ibao_cl import methods as registry
+from ibao_cl.camera import guard_band_pixels
 from ibao_cl.errors import InputError
 
 METHODS = tuple(registry.METHODS)
@@ -57,9 +58,7 @@ class Suite:
         _count("warmup", self.warmup, 0)
         _size("size", self.size)
         _size("quality_size", self.quality_size)
-        if isinstance(self.guard_band, bool) or not isinstance(self.guard_band, (int, float)) \
-                or not 0.0 <= self.guard_band <= 1.0:
-            raise InputError(f"a Suite's guard_band must be a fraction in [0, 1], got {self.guard_band!r}")
+        guard_band_pixels(*self.quality_size, self.guard_band)  # InputError unless a fraction in [0, 1]
         if not self.samples or not self.methods:
             raise InputError("a Suite needs at least one sample count and one method")
         for value in self.samples:

@@ -22,7 +22,7 @@ from ibao_cl import methods, scenes
 from ibao_cl.frame import upload_frame
 from ibao_cl.gbuffer import render_gbuffer
 from ibao_cl.runtime import Runtime
-from ibao_cl.timing import span_ms
+from ibao_cl.timing import measure_interleaved, span_ms
 
 RUNTIMES = ("pocl", "intel")
 
@@ -56,11 +56,9 @@ def main(argv=None) -> int:
             enqueue = methods.method(name).pipeline(frame, {"radius": nave.radius, "samples": args.samples}, out)
             span_ms(enqueue())  # builds the programs, first touches
             runs[name, device] = (enqueue, out, frame)
-    times = {key: [] for key in runs}
-    for _ in range(args.rounds):
-        for name in names:
-            for device in RUNTIMES:
-                times[name, device].append(span_ms(runs[name, device][0]()))
+    order = [(name, device) for name in names for device in RUNTIMES]  # PoCL then Intel, method by method
+    timings = measure_interleaved([runs[key][0] for key in order], repeats=args.rounds, warmup=0)  # warm already
+    times = {key: list(timing.samples_ms) for key, timing in zip(order, timings)}
     print(f"{_cpu_name()}; nave {width}x{height}, {args.samples} samples; medians (min-max) of {args.rounds} "
           f"interleaved rounds")
     for device in RUNTIMES:

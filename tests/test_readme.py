@@ -17,7 +17,7 @@ import pytest
 import ibao_cl
 from ibao_cl import cli, scenes
 from ibao_cl.gbuffer import render_gbuffer
-from ibao_cl.io import write_image
+from ibao_cl.io import read_depth, write_image
 
 README = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
 SIZE = "48x27"
@@ -79,14 +79,8 @@ def test_every_command_runs_as_written(readers_inputs, capsys):
             print(f"not run (needs the dask extra): {command}")
             continue
         assert cli.main(argv) == 0, f"{command}\n{capsys.readouterr().err}"
-    assert read_back("ao.exr").shape == (27, 48)
+    assert read_depth("ao.exr").shape == (27, 48)
     assert sorted(p.name for p in Path("ao").iterdir() if p.suffix in (".exr", ".npy", ".tif"))
-
-
-def read_back(path):
-    from ibao_cl.io import read_depth
-
-    return read_depth(path)
 
 
 def test_every_python_snippet_runs_as_written(readers_inputs):

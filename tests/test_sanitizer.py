@@ -23,9 +23,9 @@ from ibao_cl import methods
 HERE = Path(__file__).resolve().parent
 OCLGRIND = shutil.which("oclgrind")
 #: The first line of every Oclgrind report (its plugins' messages, and its own errors).
-REPORT = re.compile(r"^(Invalid (read|write)|Uninitialized|Controlflow depends|Data race|Read-write data race|"
+REPORT = re.compile(r"^(Invalid|Uninitialized|Controlflow depends|Data race|Read-write data race|"
                     r"Write-write data race|Work-group divergence|Barrier divergence|OCLGRIND|Oclgrind:|"
-                    r"Unsupported|Atomic|Invalid)", re.MULTILINE)
+                    r"Unsupported|Atomic)", re.MULTILINE)
 FLAGS = {"gpu": ("--data-races", "--uninitialized"), "traced": ("--data-races", "--uninitialized"),
          "cpu": ("--data-races",)}
 

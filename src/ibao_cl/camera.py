@@ -139,12 +139,9 @@ class Camera:
         ``(i, j)``.  Render the G-buffer with ``wide`` and pass
         ``guard=(gy, gx)`` to a method: the result is this view's size, its
         edge pixels sampled with the occluders just outside the view.
-        ``fraction`` is in [0, 1].
+        ``fraction`` is in [0, 1] (:func:`guard_band_pixels`).
         """
-        number = isinstance(fraction, numbers.Real) and not isinstance(fraction, (bool, np.bool_))
-        if not number or not 0.0 <= float(fraction) <= 1.0:
-            raise InputError(f"guard band fraction must be a number in [0, 1] (of each image side), got {fraction!r}")
-        gy, gx = round(float(fraction) * self.height), round(float(fraction) * self.width)
+        gy, gx = guard_band_pixels(self.width, self.height, fraction)
         wide = Camera(self.width + 2 * gx, self.height + 2 * gy, self.fx, self.fy, self.cx + gx, self.cy + gy,
                       kind=self.kind)
         return wide, (gy, gx)
@@ -206,6 +203,25 @@ class Camera:
                 u = self.cx + self.fx * points[..., 0] / d
                 v = self.cy - self.fy * points[..., 1] / d
         return u, v, d
+
+
+def guard_band_pixels(width: int, height: int, fraction: float) -> tuple[int, int]:
+    """``(gy, gx)``: the rows and columns a guard band of ``fraction`` (of each side, in [0, 1]) adds beyond
+    every edge of a ``width`` x ``height`` view, ``round(fraction * height)`` and ``round(fraction * width)``."""
+    number = isinstance(fraction, numbers.Real) and not isinstance(fraction, (bool, np.bool_))
+    if not number or not 0.0 <= float(fraction) <= 1.0:
+        raise InputError(f"guard band fraction must be a number in [0, 1] (of each image side), got {fraction!r}")
+    return round(float(fraction) * height), round(float(fraction) * width)
+
+
+def crop_guard(image: np.ndarray, guard: tuple[int, int]) -> np.ndarray:
+    """The inner ``(H - 2 gy, W - 2 gx)`` part of ``image`` for ``guard=(gy, gx)`` (a contiguous copy;
+    ``image`` itself for no guard)."""
+    gy, gx = guard
+    if gy == 0 and gx == 0:
+        return image
+    height, width = image.shape[:2]
+    return np.ascontiguousarray(image[gy:height - gy, gx:width - gx])
 
 
 def look_at(eye, target, up=(0.0, 1.0, 0.0)) -> np.ndarray:

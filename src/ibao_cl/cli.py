@@ -20,6 +20,8 @@ import sys
 import numpy as np
 
 from . import methods as registry
+from .camera import guard_band_pixels
+from .dataset import MAX_IMAGE_CHANNELS
 from .errors import DeviceError, InputError, NoDeviceError
 from .methods import KERNELS, METHODS
 from .progress import Progress, started
@@ -258,7 +260,8 @@ def _check_memory(what: str, needed: int) -> None:
 def _banded(size, fraction: float) -> tuple[int, int]:
     """``(width, height)`` of a view of ``size`` with a guard band of ``fraction`` (Camera.with_guard_band)."""
     width, height = size
-    return width + 2 * round(fraction * width), height + 2 * round(fraction * height)
+    gy, gx = guard_band_pixels(width, height, fraction)
+    return width + 2 * gx, height + 2 * gy
 
 
 def _image_bytes(size, rays: int | None, images: int = 1) -> int:
@@ -498,10 +501,6 @@ def _apply_dataset(args) -> int:
     return 0
 
 
-#: More channels than an image file holds (RGBA): a (K, H, W) array with few K and many "channels" is a stack.
-MAX_IMAGE_CHANNELS = 4
-
-
 def _check_depth_array(path: str, channel) -> None:
     """A .npy of more than one channel needs --channel: depth is (H, W), and the file names no channel."""
     if channel is not None or os.path.splitext(path)[1].lower() != ".npy" or not os.path.isfile(path):
@@ -511,7 +510,8 @@ def _check_depth_array(path: str, channel) -> None:
     except Exception:  # read_depth reports an unreadable file
         return
     if len(shape) == 3 and shape[2] != 1:
-        if shape[2] > MAX_IMAGE_CHANNELS and shape[0] <= MAX_IMAGE_CHANNELS:  # reads as a stack of frames
+        # More channels than an image file holds (RGBA), and few rows: a (K, H, W) stack of frames.
+        if shape[2] > MAX_IMAGE_CHANNELS and shape[0] <= MAX_IMAGE_CHANNELS:
             raise UsageError(f"{path!r} holds an array of shape {shape}; depth must be (H, W) -- a stack of "
                              f"{shape[0]} depth maps of {shape[1]}x{shape[2]}? save one .npy per frame (apply "
                              f"--out-dir maps a folder of them), or pass --channel N to read it as (H, W, C)")

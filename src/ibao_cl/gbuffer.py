@@ -25,7 +25,7 @@ try:
 except ImportError as exc:  # pragma: no cover - depends on the installation
     raise ImportError('ibao_cl.gbuffer needs trimesh and embreex: pip install "ibao_cl[full]"') from exc
 
-from .camera import Camera
+from .camera import Camera, crop_guard
 from .errors import InputError, InputTypeError
 from .memory import check_memory, gbuffer_bytes
 
@@ -86,9 +86,7 @@ class GBuffer:
         if camera.shape != (self.shape[0] - 2 * gy, self.shape[1] - 2 * gx):
             raise InputError(f"cropping a {self.shape} G-buffer by guard {guard} gives "
                              f"{(self.shape[0] - 2 * gy, self.shape[1] - 2 * gx)}, camera expects {camera.shape}")
-        inner = (slice(gy, self.shape[0] - gy), slice(gx, self.shape[1] - gx))
-        arrays = {name: np.ascontiguousarray(getattr(self, name)[inner])
-                  for name in ("depth", "normals", "positions", "world_positions", "world_normals", "mask",
+        arrays = {name: crop_guard(getattr(self, name), guard) for name in ("depth", "normals", "positions", "world_positions", "world_normals", "mask",
                                "triangle")}
         return GBuffer(**arrays, camera=camera, pose=self.pose)
 

@@ -84,9 +84,9 @@ TILE_SLOTS.setflags(write=False)
 INTERLEAVED_PATTERNS = 8
 #: The de-interleaving filter's taps along each axis (kernels/ibao.cl, ibao_deinterleave_*): over
 #: 5 pixels every column (row) of the 4x4 tile weighs the same (offsets -2 and +2 are one column).
-DEINTERLEAVE_TAPS = (0.5, 1.0, 1.0, 1.0, 0.5)
-# The kernel takes them as FILTER_TAPS and FILTER_END_WEIGHT: the ends' weight, ones between.
-assert DEINTERLEAVE_TAPS[0] == DEINTERLEAVE_TAPS[-1] and set(DEINTERLEAVE_TAPS[1:-1]) == {1.0}
+#: The kernel takes them as FILTER_TAPS and FILTER_END_WEIGHT: the ends' weight, ones between.
+DEINTERLEAVE_END_WEIGHT = 0.5
+DEINTERLEAVE_TAPS = (DEINTERLEAVE_END_WEIGHT, 1.0, 1.0, 1.0, DEINTERLEAVE_END_WEIGHT)
 
 
 @functools.lru_cache(maxsize=None)
@@ -204,7 +204,7 @@ class IBAOParams:
             "IBAO_FORM": f"IBAO_FORM_{self.form_factor.upper()}",
             "IBAO_LOCAL_TILE": 0,  # the tile's apron where enqueue_ibao uses it
             "FILTER_TAPS": len(DEINTERLEAVE_TAPS),  # the de-interleaving filter's taps: ends, then ones
-            "FILTER_END_WEIGHT": DEINTERLEAVE_TAPS[0],
+            "FILTER_END_WEIGHT": DEINTERLEAVE_END_WEIGHT,
             "IBAO_INTERLEAVED": int(self.filtered),
             "IBAO_MIP_LEVELS": self.mip_levels,
         }

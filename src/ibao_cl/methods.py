@@ -104,10 +104,13 @@ class Method:
             return [(k, {}) for k in self.kernels]
         return self.passes(self.params(keywords))
 
+    def _own(self, keywords: dict) -> dict:
+        """``keywords`` without ``samples`` for a reference method (it runs at its own rays and steps)."""
+        return {k: v for k, v in keywords.items() if k != "samples"} if self.reference else keywords
+
     def params(self, keywords: dict):
         """The checked parameters of ``keywords`` (the method's fixed ones may not be given)."""
-        if self.reference:
-            keywords = {k: v for k, v in keywords.items() if k != "samples"}
+        keywords = self._own(keywords)
         fixed = set(keywords) & set(self.fixed)
         if fixed:
             raise InputTypeError(f"method {self.name!r} fixes {', '.join(f'{k}={self.fixed[k]!r}' for k in fixed)}")
@@ -124,8 +127,7 @@ class Method:
 
     def run(self, depth, camera, normals=None, **keywords) -> np.ndarray:
         """The AO of one depth map: the public function with this method's fixed keywords."""
-        if self.reference:
-            keywords = {k: v for k, v in keywords.items() if k != "samples"}
+        keywords = self._own(keywords)
         return self.function(depth, camera, normals=normals, **keywords, **self.fixed)
 
 
@@ -373,11 +375,12 @@ register(
 )
 
 # The ray-march limit (a reference method): cosine-weighted rays marched through the depth buffer.
+SSRT_KEYWORDS = keywords_of(SSRTParams.check)
 register(
     Method("ssrt", "SSRT (ray-march limit)", ssrt, ("ssrt",), "ssrt",
-           lambda keywords: SSRTParams.check(**pick(keywords, keywords_of(SSRTParams.check), ignored=())),
-           enqueue_ssrt_method, keywords_of(SSRTParams.check), div_sqrt_per_sample=1.0, reference=True),
-    Kernel("ssrt", (4, 4, 4), lambda keywords: SSRTParams.check(**pick(keywords, keywords_of(SSRTParams.check))),
+           lambda keywords: SSRTParams.check(**pick(keywords, SSRT_KEYWORDS, ignored=())),
+           enqueue_ssrt_method, SSRT_KEYWORDS, div_sqrt_per_sample=1.0, reference=True),
+    Kernel("ssrt", (4, 4, 4), lambda keywords: SSRTParams.check(**pick(keywords, SSRT_KEYWORDS)),
            ssrt_trace_stride,
            lambda frame, p, state, out, trace, wait_for: enqueue_ssrt(frame, p, out, trace=trace,
                                                                       wait_for=wait_for)),

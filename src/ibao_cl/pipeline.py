@@ -17,7 +17,7 @@ from typing import Callable, Protocol
 
 import numpy as np
 
-from .camera import Camera
+from .camera import Camera, crop_guard
 from .errors import InputError, InputTypeError
 from .frame import DeviceFrame, upload_frame
 
@@ -62,15 +62,6 @@ def check_guard(guard, shape: tuple[int, int]) -> tuple[int, int]:
             raise InputError(f"guard {name} must be in [0, {(side - 1) // 2}] for an input {side} pixels "
                              f"{'high' if name == 'rows' else 'wide'} (2 x guard < side), got {int(value)}")
     return int(guard[0]), int(guard[1])
-
-
-def crop_guard(image: np.ndarray, guard: tuple[int, int]) -> np.ndarray:
-    """The inner ``(H - 2 gy, W - 2 gx)`` part of ``image`` (a copy; ``image`` itself for no guard)."""
-    gy, gx = guard
-    if gy == 0 and gx == 0:
-        return image
-    height, width = image.shape[:2]
-    return np.ascontiguousarray(image[gy:height - gy, gx:width - gx])
 
 
 def run(enqueue: Enqueue, params, depth, camera: Camera, normals=None, *, device=None, guard=(0, 0),

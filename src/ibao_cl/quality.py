@@ -129,18 +129,12 @@ def _device_ms(points: list, gb, camera: Camera, radius: float, device, repeats:
     call enqueues them: one warm-up run each, then ``repeats`` rounds that run every point once, so that a
     slow stretch of a shared machine falls on every point alike (as the bench times them)."""
     from .frame import upload_frame
-    from .timing import span_ms
+    from .timing import measure_interleaved
 
     frame = upload_frame(gb.depth, camera, gb.normals, device=device, tag="quality:timing")
     out = frame.runtime.buffer("quality:timing:out", frame.shape.padded_pixels * 4)
     pipelines = [lookup_method(name).pipeline(frame, {"radius": radius, "samples": n}, out) for name, n in points]
-    for enqueue in pipelines:
-        span_ms(enqueue())
-    samples = [[] for _ in pipelines]
-    for _ in range(repeats):
-        for enqueue, times in zip(pipelines, samples):
-            times.append(span_ms(enqueue()))
-    return [float(np.median(times)) for times in samples]
+    return [timing.median_ms for timing in measure_interleaved(pipelines, repeats=repeats)]
 
 
 def pareto_front(points: list[dict], cost: str, error: str) -> set[tuple[str, int]]:

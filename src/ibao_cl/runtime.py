@@ -13,6 +13,7 @@ and pass it as ``device=``.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib.resources
 import os
@@ -136,8 +137,14 @@ def register_wheel_icds(environ=None) -> None:
         environ["OCL_ICD_FILENAMES"] = os.pathsep.join(libraries)
 
 
-def _cl():
+@functools.lru_cache(maxsize=None)
+def _register_wheel_icds_once() -> None:
+    """:func:`register_wheel_icds`, before this process's first use of OpenCL (the loader reads it once)."""
     register_wheel_icds()
+
+
+def _cl():
+    _register_wheel_icds_once()
     try:
         import pyopencl as cl
     except ImportError as exc:  # pragma: no cover - pyopencl is a hard dependency

@@ -46,3 +46,26 @@ def measure(enqueue, *, repeats: int, warmup: int = 1) -> Timing:
     for _ in range(warmup):
         span_ms(enqueue())
     return Timing(tuple(span_ms(enqueue()) for _ in range(repeats)))
+
+
+def measure_interleaved(enqueues, *, repeats: int, warmup: int = 1, progress=None) -> list[Timing]:
+    """Time each of ``enqueues`` (as :func:`measure` does one) in interleaved rounds.
+
+    Each runs ``warmup`` times first; then ``repeats`` rounds run every one
+    once, in order, so that a slow stretch of a shared machine falls on all of
+    them alike.  ``progress()``, if given, is called after each one's warm-up
+    and after every timed run.
+    """
+    enqueues = list(enqueues)
+    for enqueue in enqueues:
+        for _ in range(warmup):
+            span_ms(enqueue())
+        if progress is not None:
+            progress()
+    samples = [[] for _ in enqueues]
+    for _ in range(repeats):
+        for enqueue, times in zip(enqueues, samples):
+            times.append(span_ms(enqueue()))
+            if progress is not None:
+                progress()
+    return [Timing(tuple(times)) for times in samples]

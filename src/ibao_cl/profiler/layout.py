@@ -49,9 +49,10 @@ FIRST_MIP_BUFFER = 3
 DEFAULT_TEXEL_BYTES = (4, 4, 4)
 
 
-def buffer_level(buffer: int) -> int:
-    """The mip level of trace buffer ``buffer``: 0 for depth, normals and AO, m for ``mip<m>``."""
-    return 0 if buffer < FIRST_MIP_BUFFER else buffer - FIRST_MIP_BUFFER + 1
+def buffer_level(buffer):
+    """The mip level of trace buffer ``buffer`` (an int or an integer array): 0 for depth, normals and AO,
+    m for ``mip<m>``."""
+    return np.maximum(np.asarray(buffer, dtype=np.int64) - (FIRST_MIP_BUFFER - 1), 0)
 DEFAULT_BASE_ALIGN = 65536
 
 
@@ -295,7 +296,7 @@ class AddressMap:
 
     def shape(self, buffer: int) -> tuple[int, int]:
         """``(width, height)`` in texels of buffer ``buffer`` (its mip level's)."""
-        scale = 2 ** buffer_level(buffer)
+        scale = 2 ** int(buffer_level(buffer))
         return _ceil_div(self.width, scale), _ceil_div(self.height, scale)
 
     @property

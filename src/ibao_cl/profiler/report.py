@@ -17,7 +17,7 @@ from .._checks import as_image
 from ..errors import InputError
 from . import compiled
 from .issue import Replay, check_trace, integer_fields, issue_order, make_geometry, replay_checked
-from .layout import BUFFER_NAMES, DEFAULT_TEXEL_BYTES, FIRST_MIP_BUFFER
+from .layout import BUFFER_NAMES, DEFAULT_TEXEL_BYTES, buffer_level
 from .presets import preset as lookup_preset
 from .reuse import COLD, miss_ratio_curve, reuse_histogram, stack_distances
 
@@ -197,7 +197,7 @@ def _footprints(arr: np.ndarray, labels: np.ndarray, n_labels: int) -> tuple[np.
         return compiled.footprints(arr, labels, n_labels)
     item = arr["item"]
     item_starts = np.flatnonzero(np.r_[True, item[1:] != item[:-1]])
-    level = np.maximum(arr["buffer"].astype(np.int64) - (FIRST_MIP_BUFFER - 1), 0)
+    level = buffer_level(arr["buffer"])
     order = np.argsort(item.astype(np.int64) * len(BUFFER_NAMES) + level, kind="stable")
     group = item.astype(np.int64)[order] * len(BUFFER_NAMES) + level[order]
     starts = np.flatnonzero(np.r_[True, group[1:] != group[:-1]])
