@@ -4,20 +4,27 @@ Scenes (world units are metres, +y up)
 --------------------------------------
 * the procedural scenes of :mod:`ibao_cl.scenes` (``nave``, ``spheres``,
   ``stairs``, ``crease``), one view each: their default pose;
+* ``living-room`` and ``study``: furnished rooms of :mod:`ibao_cl.bench.rooms`
+  (a sofa against the wall, tables and chairs on thin legs, bookshelves with
+  books, a cabinet on feet, stacked boxes, cups), four views each
+  (:data:`FURNISHED_VIEWS`: ``across``, ``diagonal``, ``low``, ``close``);
 * ``sponza``: Marko Dabrovic's Sponza atrium (about 35 x 16 x 16 m) as the file
   has it;
+* ``monastery``: a monastery courtyard (halls, stairs, railings, roofs; about
+  125 x 30 x 120 m, an exterior) as the file has it;
 * ``bunny-room`` and ``dragon-room``: the Stanford bunny and dragon, turned +y
   up and scaled to :data:`MODEL_HEIGHT` (1 m) tall, standing on the floor of a
   closed 5 x 5 x 2.6 m room of boxes, centred on x = 0 with their back
   :data:`WALL_GAP` (5 cm) in front of the back wall.
 
-Every real scene has three views (:data:`ROOM_VIEWS`, :data:`SPONZA_VIEWS`):
+Every real scene has three views (:data:`ROOM_VIEWS`, :data:`SPONZA_VIEWS`, :data:`MONASTERY_VIEWS`):
 ``near`` (a contact region about 1-2 m away), ``mid`` (the whole object or
 an arcade) and ``far`` (a low camera across the scene, the floor seen
 grazing).  The real meshes are not shipped: ``--shared DIR`` or
 ``$IBAO_CL_SHARED`` names a folder whose ``scenes/`` holds ``sponza.obj.zip``
 (Dabrovic's Sponza atrium), ``stanford-bunny.obj.zip`` and
-``dragon_decimated.ply`` (the Stanford bunny and a decimated Stanford dragon);
+``dragon_decimated.ply`` (the Stanford bunny and a decimated Stanford dragon)
+and ``samurai_monastry.obj.zip`` (the courtyard, from pybullet's data);
 without it, or where a file is missing, the real scenes are skipped with a
 message.
 
@@ -35,9 +42,11 @@ library's defaults) or any callable
 
 Split
 -----
-Defaults are tuned on :data:`SPLIT` ``["tune"]`` (the procedural scenes and
-Sponza: architecture) and reported on ``["eval"]`` (the scanned bunny and
-dragon in the room: organic shapes no default was chosen on).
+Defaults are tuned on :data:`SPLIT` ``["tune"]`` (the procedural scenes,
+Sponza and the living room) and reported on ``["eval"]`` (the scanned bunny
+and dragon in the room, the study and the monastery: organic shapes,
+furniture and an exterior no default was chosen on).  Each side holds a
+furnished room and a real mesh of architecture.
 :func:`tuning_figures` and :func:`evaluation_figures` summarise each set
 apart: per method, radius and sample count the mean over views within each
 scene, then over scenes (each scene counts once).
@@ -64,6 +73,7 @@ import numpy as np
 import trimesh
 
 from ibao_cl import metrics
+from ibao_cl.bench import rooms
 from ibao_cl.camera import Camera, crop_guard, look_at
 from ibao_cl.gbuffer import render_gbuffer
 from ibao_cl.methods import METHODS as REGISTRY
@@ -83,12 +93,16 @@ METHODS = tuple(REGISTRY)  #: every registered method (ssao-raw, ssao, ibao), at
 FIGURES = ("r", "rmse", "ssim", "gradient_rmse", "noise", "bias")
 
 PROCEDURAL = ("nave", "spheres", "stairs", "crease")
-REAL = ("sponza", "bunny-room", "dragon-room")
-#: Fixed split of *scenes*: defaults are chosen on "tune" and reported on "eval".
-SPLIT = {"tune": (*PROCEDURAL, "sponza"), "eval": ("bunny-room", "dragon-room")}
+#: Furnished rooms (bench/rooms.py): procedural too, so always there.
+FURNISHED = ("living-room", "study")
+REAL = ("sponza", "bunny-room", "dragon-room", "monastery")
+#: Fixed split of *scenes*: defaults are chosen on "tune" and reported on "eval"; each side has a
+#: furnished room and a real mesh of architecture.
+SPLIT = {"tune": (*PROCEDURAL, "sponza", "living-room"),
+         "eval": ("bunny-room", "dragon-room", "study", "monastery")}
 
-# The room: interior x, z in [-ROOM_HALF, ROOM_HALF], y in [0, ROOM_HEIGHT]; walls WALL thick.
-ROOM_HALF, ROOM_HEIGHT, WALL = 2.5, 2.6, 0.1
+# The model rooms: interior x, z in [-ROOM_HALF, ROOM_HALF], y in [0, ROOM_HEIGHT]; walls rooms.WALL thick.
+ROOM_HALF, ROOM_HEIGHT = 2.5, 2.6
 MODEL_HEIGHT = 1.0  #: models are scaled to this height (m)
 WALL_GAP = 0.05  #: gap between a model's back and the back wall z = -ROOM_HALF (m)
 FOV_Y_DEG = 60.0
@@ -146,7 +160,31 @@ MODEL_ROTATIONS = {
     "bunny": np.eye(3),
     "dragon": np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [1.0, 0.0, 0.0]]),  # (x, y, z) -> (y, z, x)
 }
-MESH_FILES = {"sponza": "sponza.obj.zip", "bunny": "stanford-bunny.obj.zip", "dragon": "dragon_decimated.ply"}
+#: Views of the monastery courtyard (floor at y = 1.7, a sunken circle of about 12 m radius at the centre
+#: with a railing, halls at z = +-20..30, a wall about 6.6 m high around x in [-38, 30], z in [-38, 38]).
+MONASTERY_VIEWS = (
+    View("near", eye=(13.0, 3.3, 6.0), target=(8.0, 0.8, 2.0)),  # the railing and steps of the circle
+    View("mid", eye=(10.0, 3.4, 5.0), target=(0.0, 4.0, 22.0)),  # a hall's front, its terrace and stairs
+    View("far", eye=(22.0, 2.4, -12.0), target=(-20.0, 3.0, 12.0)),  # across the courtyard, the floor grazing
+)
+#: Views of the furnished rooms (bench/rooms.py): standing across the room, from a corner, a seated
+#: eye below the table tops, and about a metre from contacts under and behind the furniture.
+FURNISHED_VIEWS = {
+    "living-room": (
+        View("across", eye=(0.3, 1.6, 2.1), target=(-0.2, 0.5, -1.5)),
+        View("diagonal", eye=(2.3, 1.7, 2.0), target=(-1.0, 0.4, -1.0)),
+        View("low", eye=(1.2, 0.7, 1.3), target=(-0.3, 0.3, -1.2)),
+        View("close", eye=(0.9, 0.6, 0.5), target=(-0.4, 0.15, -1.6)),
+    ),
+    "study": (
+        View("across", eye=(1.6, 1.6, 1.6), target=(-0.5, 0.5, -1.2)),
+        View("diagonal", eye=(-1.7, 1.7, 1.6), target=(0.8, 0.4, -1.0)),
+        View("low", eye=(1.3, 0.6, 0.2), target=(-0.4, 0.3, -1.6)),
+        View("close", eye=(0.9, 0.9, 0.5), target=(1.6, 0.1, 1.5)),
+    ),
+}
+MESH_FILES = {"sponza": "sponza.obj.zip", "bunny": "stanford-bunny.obj.zip", "dragon": "dragon_decimated.ply",
+              "monastery": "samurai_monastry.obj.zip"}
 
 
 def shared_dir(shared: str | os.PathLike | None = None) -> Path | None:
@@ -163,30 +201,9 @@ def mesh_digest(mesh: trimesh.Trimesh) -> str:
     return digest.hexdigest()
 
 
-def concatenate(parts) -> trimesh.Trimesh:
-    """One unprocessed mesh of ``parts`` (vertices kept as they are)."""
-    offsets = np.cumsum([0] + [len(p.vertices) for p in parts[:-1]])
-    vertices = np.concatenate([np.asarray(p.vertices, dtype=np.float64) for p in parts])
-    faces = np.concatenate([np.asarray(p.faces, dtype=np.int64) + o for p, o in zip(parts, offsets)])
-    return trimesh.Trimesh(vertices, faces, process=False)
-
-
-def box(lo, hi) -> trimesh.Trimesh:
-    lo, hi = np.asarray(lo, dtype=np.float64), np.asarray(hi, dtype=np.float64)
-    return trimesh.creation.box(extents=hi - lo, transform=trimesh.transformations.translation_matrix((lo + hi) / 2))
-
-
 def room() -> list:
-    """Floor, ceiling and four walls: slabs WALL thick around the interior."""
-    h, t, y = ROOM_HALF, WALL, ROOM_HEIGHT
-    return [
-        box((-h - t, -t, -h - t), (h + t, 0.0, h + t)),  # floor, top face y = 0
-        box((-h - t, y, -h - t), (h + t, y + t, h + t)),  # ceiling
-        box((-h - t, 0.0, -h - t), (h + t, y, -h)),  # back wall, face z = -h
-        box((-h - t, 0.0, h), (h + t, y, h + t)),  # front wall, face z = +h
-        box((-h - t, 0.0, -h), (-h, y, h)),  # left wall, face x = -h
-        box((h, 0.0, -h), (h + t, y, h)),  # right wall, face x = +h
-    ]
+    """Floor, ceiling and four walls: slabs rooms.WALL thick around the 5 x 5 x 2.6 m interior."""
+    return rooms.shell(ROOM_HALF, ROOM_HALF, ROOM_HEIGHT)
 
 
 def standing(mesh: trimesh.Trimesh, rotation: np.ndarray) -> trimesh.Trimesh:
@@ -201,7 +218,7 @@ def standing(mesh: trimesh.Trimesh, rotation: np.ndarray) -> trimesh.Trimesh:
 
 def model_room(name: str, folder: Path) -> SuiteScene:
     model = standing(load(folder / MESH_FILES[name]), MODEL_ROTATIONS[name])
-    return SuiteScene(f"{name}-room", concatenate([*room(), model]), ROOM_VIEWS, MESH_FILES[name])
+    return SuiteScene(f"{name}-room", rooms.concatenate([*room(), model]), ROOM_VIEWS, MESH_FILES[name])
 
 
 def procedural(name: str) -> SuiteScene:
@@ -213,11 +230,15 @@ def build_scene(name: str, folder: Path) -> SuiteScene:
     """The suite scene ``name`` (real ones read from ``folder``, the shared ``scenes/`` folder)."""
     if name in PROCEDURAL:
         return procedural(name)
+    if name in FURNISHED:
+        return SuiteScene(name, rooms.ROOMS[name](), FURNISHED_VIEWS[name], "procedural")
     if name == "sponza":
         return SuiteScene(name, load(folder / MESH_FILES[name]), SPONZA_VIEWS, MESH_FILES[name])
+    if name == "monastery":
+        return SuiteScene(name, load(folder / MESH_FILES[name]), MONASTERY_VIEWS, MESH_FILES[name])
     if name.endswith("-room") and name[: -len("-room")] in MODEL_ROTATIONS:
         return model_room(name[: -len("-room")], folder)
-    raise ValueError(f"unknown suite scene {name!r}; choose from {', '.join(PROCEDURAL + REAL)}")
+    raise ValueError(f"unknown suite scene {name!r}; choose from {', '.join(PROCEDURAL + FURNISHED + REAL)}")
 
 
 def missing_files(name: str, folder: Path | None) -> list[Path]:
@@ -234,7 +255,7 @@ def scenes(names=None, *, shared=None, log=print) -> list[SuiteScene]:
     root = shared_dir(shared)
     folder = root / "scenes" if root is not None else None
     out = []
-    for name in names or (*PROCEDURAL, *REAL):
+    for name in names or (*PROCEDURAL, *FURNISHED, *REAL):
         missing = missing_files(name, folder)
         if missing:
             log(f"quality suite: skipping {name}: {', '.join(map(str, missing))} not found "
@@ -493,7 +514,7 @@ def views_text(suite_scenes) -> str:
 # --------------------------------------------------------------------------- contact sheets
 
 #: The views and methods of the README's contact sheets (``--sheets``).
-SHEET_VIEWS = ("nave/default", "sponza/mid", "bunny-room/near")
+SHEET_VIEWS = ("nave/default", "sponza/mid", "bunny-room/near", "study/low")
 SHEET_METHODS = ("ssao", "hbao", "gtao", "vbao", "ibao", "ssrt")
 
 

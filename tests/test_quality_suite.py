@@ -10,6 +10,7 @@ import trimesh
 
 import ibao_cl
 from ibao_cl.bench import quality_suite as qs
+from ibao_cl.bench import rooms
 
 SIZE = (32, 18)
 RAYS = 4
@@ -29,9 +30,11 @@ def cases(procedural_scenes, tmp_path_factory):
 def test_the_split_puts_every_scene_in_exactly_one_set():
     tune, evaluate = set(qs.SPLIT["tune"]), set(qs.SPLIT["eval"])
     assert not tune & evaluate
-    assert tune | evaluate == set(qs.PROCEDURAL) | set(qs.REAL)
+    assert tune | evaluate == set(qs.PROCEDURAL) | set(qs.FURNISHED) | set(qs.REAL)
     assert evaluate  # something is held out
-    for name in (*qs.PROCEDURAL, *qs.REAL):
+    for side in (tune, evaluate):  # a furnished room and a real mesh on each side
+        assert side & set(qs.FURNISHED) and side & set(qs.REAL)
+    for name in (*qs.PROCEDURAL, *qs.FURNISHED, *qs.REAL):
         assert qs.split_of(name) == ("tune" if name in tune else "eval")
     with pytest.raises(ValueError, match="neither"):
         qs.split_of("teapot")
@@ -55,7 +58,7 @@ def test_the_shared_folder_comes_from_the_argument_then_the_environment(tmp_path
 
 
 def test_real_views_are_near_mid_and_far():
-    for views in (qs.ROOM_VIEWS, qs.SPONZA_VIEWS):
+    for views in (qs.ROOM_VIEWS, qs.SPONZA_VIEWS, qs.MONASTERY_VIEWS):
         assert [v.name for v in views] == ["near", "mid", "far"]
         for v in views:
             assert np.allclose(v.matrix()[3], (0, 0, 0, 1))
@@ -65,13 +68,46 @@ def test_the_room_closes_around_its_views():
     """Every ray from a room view's eye hits a wall, floor or ceiling within the room."""
     from ibao_cl.gbuffer import render_gbuffer
 
-    room = qs.concatenate(qs.room())
+    room = rooms.concatenate(qs.room())
     scene = qs.SuiteScene("room", room, qs.ROOM_VIEWS, "procedural")
     for view in qs.ROOM_VIEWS:
         gbuffer = render_gbuffer(room, scene.camera(SIZE), view.matrix())
         assert gbuffer.mask.all()
         inside = np.abs(gbuffer.world_positions[..., [0, 2]]) <= qs.ROOM_HALF + 1e-9
         assert inside.all()
+
+
+@pytest.mark.parametrize("name", qs.FURNISHED)
+def test_a_furnished_room_closes_around_its_views_and_fills_them_with_furniture(name):
+    """Every ray of every view hits something inside the room, and a good share of each view is furniture
+    (anything that is not the floor, a wall or the ceiling): the rooms are about contacts, not empty boxes."""
+    from ibao_cl.gbuffer import render_gbuffer
+
+    scene = qs.build_scene(name, None)
+    assert [v.name for v in scene.views] == ["across", "diagonal", "low", "close"]
+    half_x, _, half_z = np.abs(scene.mesh.bounds).max(axis=0) - rooms.WALL
+    for view in scene.views:
+        gbuffer = render_gbuffer(scene.mesh, scene.camera(SIZE), view.matrix())
+        assert gbuffer.mask.all(), view.name
+        world = gbuffer.world_positions
+        assert (np.abs(world[..., 0]) <= half_x + 1e-6).all() and (np.abs(world[..., 2]) <= half_z + 1e-6).all()
+        shell = ((world[..., 1] < 1e-6) | (np.abs(world[..., 0]) > half_x - 1e-6)
+                 | (np.abs(world[..., 2]) > half_z - 1e-6) | (world[..., 1] > scene.mesh.bounds[1, 1] - rooms.WALL - 1e-6))
+        assert (~shell).mean() > 0.1, f"{name}/{view.name}: {(~shell).mean():.2f} of the view is furniture"
+
+
+def test_furniture_pieces_are_what_they_say():
+    legs = rooms.legs(0.0, 0.0, 1.0, 0.5, 0.7, 0.04)
+    assert len(legs) == 4 and all(leg.bounds[0, 1] == 0.0 and leg.bounds[1, 1] == pytest.approx(0.7) for leg in legs)
+    table = rooms.concatenate(rooms.table(0.0, 0.0, 1.0, 0.5, 0.75))
+    assert np.allclose(table.bounds, [[0.0, 0.0, 0.0], [1.0, 0.75, 0.5]])
+    books = rooms.books(0.0, 0.5, 0.3, 0.0, 0.2, (0.2, 0.25))
+    assert books and max(b.bounds[1, 0] for b in books) <= 0.5 and all(b.bounds[0, 1] == pytest.approx(0.3) for b in books)
+    cup = rooms.cylinder(1.0, 2.0, 0.5, 0.6, 0.04)
+    assert np.allclose(cup.bounds, [[0.96, 0.5, 1.96], [1.04, 0.6, 2.04]], atol=1e-3)
+    turned = rooms.concatenate(rooms.turned([rooms.box((0, 0, 0), (2, 1, 1))], 1))
+    assert np.allclose(np.sort(turned.extents), [1, 1, 2])
+    assert np.allclose(turned.extents[[0, 2]], [1, 2])  # its length now runs along z
 
 
 def test_a_model_stands_on_the_floor_before_the_back_wall():
@@ -221,3 +257,25 @@ def test_contact_sheets_of_the_chosen_views(cases, tmp_path):
     assert written[0].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert qs.write_sheets(cases, tmp_path / "none", views=("nowhere/default",)) == []
     assert not (tmp_path / "none").exists()
+
+
+def test_retune_searches_from_the_defaults_and_scores_the_held_out_split(tmp_path, capsys):
+    """studies/retune.py end to end at a tiny size: a tuning scene and a held-out furnished room; the searches
+    start from the library's defaults and the held-out split is only scored."""
+    import inspect
+
+    retune = _study("retune")
+    out = tmp_path / "retune.json"
+    retune.main(["--scenes", "crease,study", "--size", "24x14", "--rays", str(RAYS), "--cache", str(tmp_path / "cache"),
+                 "--methods", "gtao,ibao", "--out", str(out)])
+    data = json.loads(out.read_text())
+    assert set(data) == {"gtao", "ibao"}
+    for name, result in data.items():
+        defaults = inspect.signature(getattr(ibao_cl, name)).parameters
+        assert result["start"] == {k: defaults[k].default for k in result["start"]}
+        assert {(row["scene"], row["split"]) for row in result["tuned"]["eval_rows"]} == {("study", "eval")}
+        assert {row["scene"] for row in result["tuned"]["tune_rows"]} == {"crease"}
+        searched = {tuple(sorted(e["params"])) for e in result["evaluations"]}
+        assert searched == {tuple(sorted(result["grid"]))}  # every setting tried sets each searched parameter
+        assert result["tuned"]["tune"]["rmse"] <= result["default"]["tune"]["rmse"]
+    assert "gtao:" in capsys.readouterr().out

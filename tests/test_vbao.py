@@ -189,7 +189,7 @@ def test_vbao_defaults_are_brighter_than_gtao_behind_a_thin_slab(slab):
     hit, near, truth = slab
     ao_gtao = run_method(gtao, hit, SLAB_CAMERA, "given")[near]
     ao_vbao = run_method(vbao, hit, SLAB_CAMERA, "given")[near]
-    assert THICKNESS_FRACTION == 0.5
+    assert THICKNESS_FRACTION == 0.75
     assert ao_vbao.mean() > ao_gtao.mean() and np.abs(ao_vbao - truth).mean() < np.abs(ao_gtao - truth).mean()
 
 

@@ -33,8 +33,10 @@ GOLDEN = (np.sqrt(5.0) - 1.0) / 2.0
 #: three Sponza views at R = 0.5 and 1, 16 samples; see :func:`gtao`): the
 #: falloff range as a fraction of R (XeGTAO: 0.615; 0.05 is nearly the
 #: reference's hard cut at R), the final exponent (XeGTAO: 2.2) and XeGTAO's
-#: thin-occluder compensation (XeGTAO: 0; every value > 0 scored worse).
-FALLOFF = 0.05
+#: thin-occluder compensation (XeGTAO: 0; every value > 0 scored worse).  The
+#: falloff was re-tuned to 0.02 with the furnished living room among the tuning
+#: scenes (docs/TUNING.md, "Re-tuning with furnished rooms"; 0.05 before).
+FALLOFF = 0.02
 POWER = 1.3
 THIN_OCCLUDERS = 0.0
 #: Steps per side of a slice beyond which samples go to more slices instead:
@@ -258,7 +260,8 @@ def gtao(
         Fraction of R, in (0, 1], over which a sample's weight falls to zero
         before R: each sample's horizon is blended toward the tangent plane's
         by ``sat((R - distance) / (falloff R))`` (XeGTAO's falloff range;
-        its default 0.615 scored 0.02 RMSE worse than 0.05 here).
+        its default 0.615 scored 0.02 RMSE worse than 0.05 here; the default
+        is 0.02).
     thin_occluders : float
         XeGTAO's thin-occluder compensation (>= 0, XeGTAO suggests up to
         0.7): a sample's distance for the falloff counts its offset along the

@@ -31,7 +31,7 @@ TILE = 4
 #: r 0.848 -> 0.861 at R = 1; before the exponent, intensity 2 and power 1).
 BIAS_FRACTION = 0.0
 INTENSITY = 0.75
-POWER = 2.875
+POWER = 3.25  # re-tuned with the furnished living room among the tuning scenes (docs/TUNING.md)
 
 
 @functools.lru_cache(maxsize=None)
@@ -191,7 +191,7 @@ def ssao(
         the slope-scaled term alone, which measured best).
     intensity : float
         Multiplier of the occluded fraction, ``A = sat(1 - intensity * sum / N)``;
-        0 to 1e6.  The default 0.75 was tuned with ``power`` (2.875);
+        0 to 1e6.  The default 0.75 was tuned with ``power`` (3.25);
         ``intensity=2, power=1`` gives the output of the library before the
         exponent existed, bit for bit.
     power : float
@@ -200,7 +200,7 @@ def ssao(
         roots, bit for bit with the tests' NumPy twin); applied to the raw
         pass, before the filter, where it costs three square roots per
         pixel and measured as well as after it.  1 leaves A unchanged;
-        the default 2.875 was tuned with ``intensity`` (docs/TUNING.md,
+        the default 3.25 was tuned with ``intensity`` (docs/TUNING.md,
         "Final power for SSAO and HBAO").
     blur : bool
         Apply the bilateral filter (:func:`ibao_cl.bilateral`); ``False``

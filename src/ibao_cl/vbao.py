@@ -23,9 +23,10 @@ from .gtao import FALLOFF, _check_common, enqueue_horizon, falloff_terms, horizo
 #: tuning scenes (as :mod:`ibao_cl.gtao`'s; see :func:`vbao`).  On them the
 #: error falls as the shell thickens, toward GTAO's (infinitely thick): at
 #: 16 samples the steps are too sparse for thin shells to join up, and few
-#: of those scenes' objects are thin.  0.5 R is the thinnest shell within
-#: 0.001 RMSE of GTAO there; it still lets light pass behind thinner objects.
-THICKNESS_FRACTION = 0.5
+#: of those scenes' objects are thin.  With the furnished living room among
+#: the tuning scenes (docs/TUNING.md, "Re-tuning with furnished rooms") 0.75 R
+#: scored best (0.5 R before); it still lets light pass behind thinner objects.
+THICKNESS_FRACTION = 0.75
 VBAO_FALLOFF = FALLOFF
 VBAO_POWER = 1.4
 
@@ -131,7 +132,7 @@ def vbao(
         Depth fetches per pixel, even, 2 to 256: ``samples = slices x steps x 2``.
     thickness : float, optional
         Assumed thickness of every surface along the view direction, world
-        units (> 0); default ``THICKNESS_FRACTION * radius`` (0.5 R, chosen
+        units (> 0); default ``THICKNESS_FRACTION * radius`` (0.75 R, chosen
         on the quality suite: thinner shells leave gaps between sparse steps
         and score worse on scenes without thin objects; around railings and
         poles thinner is closer to the truth).
