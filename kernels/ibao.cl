@@ -219,8 +219,9 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
     const vfloat d = v_select(surf, d_raw, (vfloat)1.0f); /* finite arithmetic on empty lanes */
     const vec3 n_p = oct_decode(LOAD_U_IF(surf, BUF_NORMALS, normals, l.index, l.j, l.i));
     TRACE_FETCH_AT(1, surf, BUF_NORMALS, l.j, l.i);
-    const vfloat u = v_float(l.j) + 0.5f, v = (float)l.i + 0.5f;
-    const vec3 p = unproject(cam, u, v, d);
+    /* The pixel's centre in pixels (the paper's v is Q - P: to_q below). */
+    const vfloat centre_x = v_float(l.j) + 0.5f, centre_y = (float)l.i + 0.5f;
+    const vec3 p = unproject(cam, centre_x, centre_y, d);
 
 #if IBAO_LOCAL_TILE
     /* The group's block of surfels, apron included, in local memory. */
@@ -282,8 +283,8 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
 #else
         const float off_x = pattern[2 * k], off_y = pattern[2 * k + 1];
 #endif
-        const vfloat qxf = v_floor(u + r_px * off_x); /* texel column and row of q */
-        const vfloat qyf = v_floor(v + r_px * off_y);
+        const vfloat qxf = v_floor(centre_x + r_px * off_x); /* texel column and row of q */
+        const vfloat qyf = v_floor(centre_y + r_px * off_y);
         const vint qx = v_int(qxf), qy = v_int(qyf);
 #if IBAO_MIP_LEVELS
         /* q's level m = ceil(log4 x), x = (rho / max_radius_px)^2, clamped to [0, L]: ceil(log2 x) is
@@ -355,17 +356,17 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
         const vfloat reach = v_sqrt(dist2 + share * a_q);
         const vfloat inv = 1.0f / (dist * reach);
         const vfloat inv_dist = reach * inv;
-        const vfloat solid = 1.0f - dist2 * inv;
+        const vfloat form = 1.0f - dist2 * inv;
 #else
         const vfloat area_pi = share * a_q;
         const vfloat spread = dist2 + area_pi;
         const vfloat inv = 1.0f / (dist * spread);
         const vfloat inv_dist = spread * inv;
-        const vfloat solid = area_pi * dist * inv;
+        const vfloat form = area_pi * dist * inv;
 #endif
         const vfloat receiver = v_sat(v3_dot(n_gain, to_q) * inv_dist - gain_bias);
         const vfloat fade = v_sat(fade_at - dist * inv_fade);
-        const vfloat occ = v_select(use, solid * receiver * fade, (vfloat)0.0f);
+        const vfloat occ = v_select(use, form * receiver * fade, (vfloat)0.0f);
         open = open * (1.0f - occ);
     }
     const vfloat occlusion = 1.0f - open;
