@@ -62,21 +62,15 @@ __kernel void bilateral(__global const float *ao_in,  /* raw accessibility, `pit
                         __global const uint *normals, /* octahedral normals (read if NORMAL_POWER > 0) */
                         __global float *ao_out,       /* out: filtered accessibility */
                         __constant const float *spatial, /* WINDOW*WINDOW Gaussian weights */
-                        const int width, const int height, const int pitch,
+                        IMAGE_PARAMS,
                         const float depth_tolerance /* relative depth step that gets zero weight */
                         TRACE_ARG) {
-    const Lanes l = lanes_of_work_item(width, height, pitch);
-    const int live = PIXEL_IN_IMAGE(width, height);
-    TRACE_BEGIN();
+    BEGIN_PIXEL();
 
-    const vfloat d_raw = LOAD_F_IF(live, BUF_DEPTH, depth, l.index, l.j, l.i);
-    TRACE_FETCH_AT(0, live, BUF_DEPTH, l.j, l.i);
-    const vint surf = HAS_SURFACE(d_raw);
-    const vfloat d = v_select(surf, d_raw, (vfloat)1.0f);
+    LOAD_PIXEL_DEPTH(depth);
     const vfloat inv_tolerance = 1.0f / (d * depth_tolerance);
 #if NORMAL_POWER > 0
-    const vec3 n_p = oct_decode(LOAD_U_IF(surf, BUF_NORMALS, normals, l.index, l.j, l.i));
-    TRACE_FETCH_AT(1, surf, BUF_NORMALS, l.j, l.i);
+    LOAD_PIXEL_NORMAL(n_p, normals);
 #endif
 
     vfloat weight_sum = 0.0f, value_sum = 0.0f;

@@ -362,6 +362,9 @@ inline vec3 unproject(Intrinsics cam, vfloat u, vfloat v, vfloat d) {
 #endif
 }
 
+/* The point on the pixel's own lanes at depth d: their centres (j + 1/2, i + 1/2), docs/CONVENTIONS.md. */
+inline vec3 pixel_point(Intrinsics cam, Lanes l, vfloat d) { return unproject(cam, v_float(l.j) + 0.5f, (float)l.i + 0.5f, d); }
+
 /* Image coordinates (u, v) of a view-space point (the inverse of unproject);
  * the caller checks that the point lies in front of the camera (z < 0). */
 inline void project(Intrinsics cam, vec3 p, vfloat *u, vfloat *v) {
@@ -540,3 +543,37 @@ inline vuint oct_encode(vec3 n) {
 #define RECORD_BEGIN
 #define RECORD_LOAD(buf, x, y) ((void)0)
 #endif
+
+/* ---- the start of every per-pixel kernel --------------------------------------
+ * The frame's geometry is the kernel parameters IMAGE_PARAMS -- width and height
+ * in pixels, the row pitch in texels -- and, for kernels that unproject, the
+ * camera's CAMERA_PARAMS -- then focal lengths and principal point in pixels
+ * (the host's DeviceFrame.image_args and camera_args, in this order).  With
+ * them a kernel begins
+ *   BEGIN_PIXEL():          this work-item's lanes l (lanes_of_work_item),
+ *                           whether its pixel lies in the image (live) and its
+ *                           trace slots (TRACE_BEGIN);
+ *   BEGIN_CAMERA_PIXEL():   the same and the camera's Intrinsics cam;
+ *   LOAD_PIXEL_DEPTH(p):    the pixel's depth d_raw from buffer p (trace slot 0),
+ *                           whether it is a surface (surf), and d: d_raw, or 1
+ *                           where there is none (finite arithmetic on empty
+ *                           lanes, whose results are discarded);
+ *   LOAD_PIXEL_NORMAL(n, p): where surf, the pixel's octahedral normal from
+ *                           buffer p (trace slot 1), decoded into vec3 n. */
+#define IMAGE_PARAMS const int width, const int height, const int pitch
+#define CAMERA_PARAMS IMAGE_PARAMS, const float fx, const float fy, const float cx, const float cy
+#define BEGIN_PIXEL()                                           \
+    const Lanes l = lanes_of_work_item(width, height, pitch);   \
+    const int live = PIXEL_IN_IMAGE(width, height);             \
+    TRACE_BEGIN()
+#define BEGIN_CAMERA_PIXEL() \
+    BEGIN_PIXEL();           \
+    const Intrinsics cam = make_intrinsics(fx, fy, cx, cy)
+#define LOAD_PIXEL_DEPTH(p)                                                    \
+    const vfloat d_raw = LOAD_F_IF(live, BUF_DEPTH, p, l.index, l.j, l.i);     \
+    TRACE_FETCH_AT(0, live, BUF_DEPTH, l.j, l.i);                              \
+    const vint surf = HAS_SURFACE(d_raw);                                      \
+    const vfloat d = v_select(surf, d_raw, (vfloat)1.0f)
+#define LOAD_PIXEL_NORMAL(n, p)                                                        \
+    const vec3 n = oct_decode(LOAD_U_IF(surf, BUF_NORMALS, p, l.index, l.j, l.i));     \
+    TRACE_FETCH_AT(1, surf, BUF_NORMALS, l.j, l.i)

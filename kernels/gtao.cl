@@ -267,8 +267,7 @@ __kernel void AO_KERNEL(__global const float *depth,        /* linear view depth
                         __global float *ao,                 /* out: raw (noisy) accessibility */
                         __constant const float *slice_dirs, /* NSLICES (cos, sin) of k pi / NSLICES */
                         __constant const float *noise,      /* TILE*TILE (cos, sin) of a turn, jitter */
-                        const int width, const int height, const int pitch,
-                        const float fx, const float fy, const float cx, const float cy,
+                        CAMERA_PARAMS,
                         const float radius,      /* R, world units */
                         const float falloff_mul, /* -1 / (falloff R) */
                         const float falloff_add, /* 1 / falloff */
@@ -276,19 +275,12 @@ __kernel void AO_KERNEL(__global const float *depth,        /* linear view depth
                         const float thickness,   /* VBAO: the shell's thickness along v, world units */
                         const float power        /* final exponent */
                         TRACE_ARG) {
-    const Lanes l = lanes_of_work_item(width, height, pitch);
-    const Intrinsics cam = make_intrinsics(fx, fy, cx, cy);
-    const int live = PIXEL_IN_IMAGE(width, height);
-    TRACE_BEGIN();
+    BEGIN_CAMERA_PIXEL();
 
     /* Step 1: P, n, v, the radius on screen. */
-    const vfloat d_raw = LOAD_F_IF(live, BUF_DEPTH, depth, l.index, l.j, l.i);
-    TRACE_FETCH_AT(0, live, BUF_DEPTH, l.j, l.i);
-    const vint surf = HAS_SURFACE(d_raw);
-    const vfloat d = v_select(surf, d_raw, (vfloat)1.0f);
-    const vec3 n_raw = oct_decode(LOAD_U_IF(surf, BUF_NORMALS, normals, l.index, l.j, l.i));
-    TRACE_FETCH_AT(1, surf, BUF_NORMALS, l.j, l.i);
-    const vec3 p = unproject(cam, v_float(l.j) + 0.5f, (float)l.i + 0.5f, d);
+    LOAD_PIXEL_DEPTH(depth);
+    LOAD_PIXEL_NORMAL(n_raw, normals);
+    const vec3 p = pixel_point(cam, l, d);
 #if IBAO_ORTHO
     const vfloat rx = radius * fx, ry = radius * fy;
 #else

@@ -131,8 +131,7 @@ __kernel void hbao(__global const float *depth,        /* linear view depth, `pi
                    __global float *ao,                 /* out: raw (noisy) accessibility */
                    __constant const float *directions, /* ND (cos, sin) of 2 pi k / ND */
                    __constant const float *noise,      /* TILE*TILE (cos, sin, jitter) */
-                   const int width, const int height, const int pitch,
-                   const float fx, const float fy, const float cx, const float cy,
+                   CAMERA_PARAMS,
                    const float radius,   /* R, world units */
                    const float bias,      /* tangent angle bias, radians */
                    const float cos_2bias, /* cos(2 bias), sin(2 bias) from the host */
@@ -142,18 +141,11 @@ __kernel void hbao(__global const float *depth,        /* linear view depth, `pi
                    const int power_whole, /* final exponent: power_whole + power_eighths / 8 */
                    const int power_eighths
                    TRACE_ARG) {
-    const Lanes l = lanes_of_work_item(width, height, pitch);
-    const Intrinsics cam = make_intrinsics(fx, fy, cx, cy);
-    const int live = PIXEL_IN_IMAGE(width, height);
-    TRACE_BEGIN();
+    BEGIN_CAMERA_PIXEL();
 
     /* Step 1: P, n, v and the radius on screen. */
-    const vfloat d_raw = LOAD_F_IF(live, BUF_DEPTH, depth, l.index, l.j, l.i);
-    TRACE_FETCH_AT(0, live, BUF_DEPTH, l.j, l.i);
-    const vint surf = HAS_SURFACE(d_raw);
-    const vfloat d = v_select(surf, d_raw, (vfloat)1.0f);
-    const vec3 n = oct_decode(LOAD_U_IF(surf, BUF_NORMALS, normals, l.index, l.j, l.i));
-    TRACE_FETCH_AT(1, surf, BUF_NORMALS, l.j, l.i);
+    LOAD_PIXEL_DEPTH(depth);
+    LOAD_PIXEL_NORMAL(n, normals);
     const vfloat u = v_float(l.j) + 0.5f, v = (float)l.i + 0.5f;
     const vec3 p = unproject(cam, u, v, d);
 #if IBAO_ORTHO

@@ -143,21 +143,13 @@ typedef float2 surfel;
 __kernel void ibao_surfels(__global const float *depth,   /* linear view depth, `pitch` per row */
                            __global const uint *normals,  /* octahedral view-space normals */
                            __global surfel *surfels,      /* out: (depth, area per pixel) */
-                           const int width, const int height, const int pitch,
-                           const float fx, const float fy, const float cx, const float cy
+                           CAMERA_PARAMS
                            TRACE_ARG) {
-    const Lanes l = lanes_of_work_item(width, height, pitch);
-    const Intrinsics cam = make_intrinsics(fx, fy, cx, cy);
-    const int live = PIXEL_IN_IMAGE(width, height);
-    TRACE_BEGIN();
+    BEGIN_CAMERA_PIXEL();
 
-    const vfloat d_raw = LOAD_F_IF(live, BUF_DEPTH, depth, l.index, l.j, l.i);
-    TRACE_FETCH_AT(0, live, BUF_DEPTH, l.j, l.i);
-    const vint surf = HAS_SURFACE(d_raw);
-    const vfloat d = v_select(surf, d_raw, (vfloat)1.0f);
-    const vec3 n = oct_decode(LOAD_U_IF(surf, BUF_NORMALS, normals, l.index, l.j, l.i));
-    TRACE_FETCH_AT(1, surf, BUF_NORMALS, l.j, l.i);
-    const vec3 q = unproject(cam, v_float(l.j) + 0.5f, (float)l.i + 0.5f, d);
+    LOAD_PIXEL_DEPTH(depth);
+    LOAD_PIXEL_NORMAL(n, normals);
+    const vec3 q = pixel_point(cam, l, d);
     const vfloat area = pixel_footprint(cam, d) / v_max(view_cosine(n, q), (vfloat)MIN_VIEW_COSINE);
     STORE_PAIRS(surfels, l, v_select(surf, d, (vfloat)0.0f), v_select(surf, area, (vfloat)0.0f));
 }
@@ -167,11 +159,9 @@ __kernel void ibao_surfels(__global const float *depth,   /* linear view depth, 
  * children outside level m weigh 0 (see "The surfel mip chain" above). */
 __kernel void ibao_surfel_mip(__global surfel *chain, const int src_base, const int src_width,
                               const int src_height, const int src_pitch, const int src_level,
-                              const int dst_base, const int width, const int height, const int pitch
+                              const int dst_base, IMAGE_PARAMS
                               TRACE_ARG) {
-    const Lanes l = lanes_of_work_item(width, height, pitch);
-    const int live = PIXEL_IN_IMAGE(width, height);
-    TRACE_BEGIN();
+    BEGIN_PIXEL();
     __global const surfel *src = chain + src_base;
     vfloat area_sum = 0.0f, depth_sum = 0.0f;
     for (int c = 0; c < 4; ++c) {
@@ -198,8 +188,7 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
                    __global float *ao,             /* out: ambient accessibility */
                    __constant const float *pattern, /* offsets in the unit disk (see IBAO_INTERLEAVED) */
                    __constant const int *mip_layout, /* per level: base texel, row pitch (IBAO_MIP_LEVELS) */
-                   const int width, const int height, const int pitch,
-                   const float fx, const float fy, const float cx, const float cy,
+                   CAMERA_PARAMS,
                    const float radius,        /* R, world units */
                    const float max_radius_px, /* upper bound of the region radius, pixels */
                    const float bias,          /* receiver cosine below which nothing occludes */
@@ -208,17 +197,13 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
                    const int power_whole,     /* final exponent: power_whole + power_eighths / 8 */
                    const int power_eighths
                    TRACE_ARG) {
-    const Lanes l = lanes_of_work_item(width, height, pitch);
-    const Intrinsics cam = make_intrinsics(fx, fy, cx, cy);
-    const int live = PIXEL_IN_IMAGE(width, height);
-    TRACE_BEGIN();
+    BEGIN_CAMERA_PIXEL();
 
     const vfloat d_raw = LOAD_FIELD_IF(vfloat, live, BUF_DEPTH, surfels, l.index, .x, l.j, l.i);
     TRACE_FETCH_AT(0, live, BUF_DEPTH, l.j, l.i);
     const vint surf = d_raw > 0.0f;
     const vfloat d = v_select(surf, d_raw, (vfloat)1.0f); /* finite arithmetic on empty lanes */
-    const vec3 n_p = oct_decode(LOAD_U_IF(surf, BUF_NORMALS, normals, l.index, l.j, l.i));
-    TRACE_FETCH_AT(1, surf, BUF_NORMALS, l.j, l.i);
+    LOAD_PIXEL_NORMAL(n_p, normals);
     /* The pixel's centre in pixels (the paper's v is Q - P: to_q below). */
     const vfloat centre_x = v_float(l.j) + 0.5f, centre_y = (float)l.i + 0.5f;
     const vec3 p = unproject(cam, centre_x, centre_y, d);
@@ -429,15 +414,10 @@ typedef vfloat __attribute__((aligned(4))) vfloat_unaligned;
     } while (0)
 
 __kernel void ibao_deinterleave_rows(__global const float *ao_in, __global const float *depth,
-                                     __global float *ao_out, const int width, const int height, const int pitch,
+                                     __global float *ao_out, IMAGE_PARAMS,
                                      const float tolerance TRACE_ARG) {
-    const Lanes l = lanes_of_work_item(width, height, pitch);
-    const int live = PIXEL_IN_IMAGE(width, height);
-    TRACE_BEGIN();
-    const vfloat d_raw = LOAD_F_IF(live, BUF_DEPTH, depth, l.index, l.j, l.i);
-    TRACE_FETCH_AT(0, live, BUF_DEPTH, l.j, l.i);
-    const vint surf = HAS_SURFACE(d_raw);
-    const vfloat d = v_select(surf, d_raw, (vfloat)1.0f);
+    BEGIN_PIXEL();
+    LOAD_PIXEL_DEPTH(depth);
     const vfloat inv_tolerance = 1.0f / (d * tolerance);
 #if LANES > 1
     const int row = l.i * pitch, j0 = (int)get_global_id(0) * LANES;
@@ -466,15 +446,10 @@ __kernel void ibao_deinterleave_rows(__global const float *ao_in, __global const
 }
 
 __kernel void ibao_deinterleave_columns(__global const float *ao_in, __global const float *depth,
-                                        __global float *ao_out, const int width, const int height, const int pitch,
+                                        __global float *ao_out, IMAGE_PARAMS,
                                         const float tolerance TRACE_ARG) {
-    const Lanes l = lanes_of_work_item(width, height, pitch);
-    const int live = PIXEL_IN_IMAGE(width, height);
-    TRACE_BEGIN();
-    const vfloat d_raw = LOAD_F_IF(live, BUF_DEPTH, depth, l.index, l.j, l.i);
-    TRACE_FETCH_AT(0, live, BUF_DEPTH, l.j, l.i);
-    const vint surf = HAS_SURFACE(d_raw);
-    const vfloat d = v_select(surf, d_raw, (vfloat)1.0f);
+    BEGIN_PIXEL();
+    LOAD_PIXEL_DEPTH(depth);
     const vfloat inv_tolerance = 1.0f / (d * tolerance);
     vfloat weight_sum = 0.0f, value_sum = 0.0f;
     for (int t = 0; t < FILTER_TAPS; ++t) {

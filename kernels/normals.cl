@@ -63,18 +63,11 @@ inline vec3 shorter_difference(vec3 prev, vint prev_ok, vec3 centre, vec3 next, 
 
 __kernel void reconstruct_normals(__global const float *depth, /* linear view depth, `pitch` per row */
                                   __global uint *normals,      /* out: octahedral normals */
-                                  const int width, const int height, const int pitch,
-                                  const float fx, const float fy, const float cx, const float cy
+                                  CAMERA_PARAMS
                                   TRACE_ARG) {
-    const Lanes l = lanes_of_work_item(width, height, pitch);
-    const Intrinsics cam = make_intrinsics(fx, fy, cx, cy);
-    const int live = PIXEL_IN_IMAGE(width, height);
-    TRACE_BEGIN();
+    BEGIN_CAMERA_PIXEL();
 
-    const vfloat d_raw = LOAD_F_IF(live, BUF_DEPTH, depth, l.index, l.j, l.i);
-    TRACE_FETCH_AT(0, live, BUF_DEPTH, l.j, l.i);
-    const vint surf = HAS_SURFACE(d_raw);
-    const vfloat d = v_select(surf, d_raw, (vfloat)1.0f);
+    LOAD_PIXEL_DEPTH(depth);
     const vfloat u = v_float(l.j) + 0.5f, v = (float)l.i + 0.5f;
     const vec3 p = unproject(cam, u, v, d);
 
@@ -110,18 +103,12 @@ __kernel void reconstruct_normals(__global const float *depth, /* linear view de
 __kernel void pack_normals(__global const float *depth,     /* linear view depth, `pitch` per row */
                            __global const float *given,     /* (x, y, z) per pixel, 3 `pitch` per row */
                            __global uint *normals,          /* out: octahedral normals */
-                           const int width, const int height, const int pitch,
-                           const float fx, const float fy, const float cx, const float cy
+                           CAMERA_PARAMS
                            TRACE_ARG) {
-    const Lanes l = lanes_of_work_item(width, height, pitch);
-    const Intrinsics cam = make_intrinsics(fx, fy, cx, cy);
-    const int live = PIXEL_IN_IMAGE(width, height);
-    TRACE_BEGIN();
+    BEGIN_CAMERA_PIXEL();
 
-    const vfloat d_raw = LOAD_F_IF(live, BUF_DEPTH, depth, l.index, l.j, l.i);
-    TRACE_FETCH_AT(0, live, BUF_DEPTH, l.j, l.i);
-    const vint surf = HAS_SURFACE(d_raw);
-    const vec3 p = unproject(cam, v_float(l.j) + 0.5f, (float)l.i + 0.5f, v_select(surf, d_raw, (vfloat)1.0f));
+    LOAD_PIXEL_DEPTH(depth);
+    const vec3 p = pixel_point(cam, l, d);
     const vint at = l.i * 3 * pitch + 3 * l.j;
     const vfloat nx = LOAD_F_IF(surf, BUF_NORMALS, given, at, l.j, l.i);
     TRACE_FETCH_AT(1, surf, BUF_NORMALS, l.j, l.i);

@@ -39,27 +39,19 @@ __kernel void ssao(__global const float *depth,      /* linear view depth, `pitc
                    __global float *ao,               /* out: raw (noisy) accessibility */
                    __constant const float *kernel3,  /* NS (x, y, z) points in the unit hemisphere */
                    __constant const float *rotation, /* TILE*TILE (cos, sin) pairs */
-                   const int width, const int height, const int pitch,
-                   const float fx, const float fy, const float cx, const float cy,
+                   CAMERA_PARAMS,
                    const float radius,   /* R, world units */
                    const float bias,     /* depth difference below which nothing occludes, world units */
                    const float intensity, /* multiplier of the occluded fraction */
                    const int power_whole,   /* final exponent: power_whole + power_eighths / 8 */
                    const int power_eighths
                    TRACE_ARG) {
-    const Lanes l = lanes_of_work_item(width, height, pitch);
-    const Intrinsics cam = make_intrinsics(fx, fy, cx, cy);
-    const int live = PIXEL_IN_IMAGE(width, height);
-    TRACE_BEGIN();
+    BEGIN_CAMERA_PIXEL();
 
     /* Step 1: position and normal of p. */
-    const vfloat d_raw = LOAD_F_IF(live, BUF_DEPTH, depth, l.index, l.j, l.i);
-    TRACE_FETCH_AT(0, live, BUF_DEPTH, l.j, l.i);
-    const vint surf = HAS_SURFACE(d_raw);
-    const vfloat d = v_select(surf, d_raw, (vfloat)1.0f);
-    const vec3 n = oct_decode(LOAD_U_IF(surf, BUF_NORMALS, normals, l.index, l.j, l.i));
-    TRACE_FETCH_AT(1, surf, BUF_NORMALS, l.j, l.i);
-    const vec3 p = unproject(cam, v_float(l.j) + 0.5f, (float)l.i + 0.5f, d);
+    LOAD_PIXEL_DEPTH(depth);
+    LOAD_PIXEL_NORMAL(n, normals);
+    const vec3 p = pixel_point(cam, l, d);
 
     /* Step 2: tangent frame about n (Duff et al., "Building an Orthonormal
      * Basis, Revisited", JCGT 6(1), 2017), turned by this pixel's tile angle. */
