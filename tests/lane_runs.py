@@ -41,12 +41,7 @@ def _run(name: str, lanes: int, camera, depth, normals) -> np.ndarray:
     spec = methods.kernel(name)
     frame = upload_frame(depth, camera, None if spec.reconstructs_normals else normals, lanes=lanes,
                          tag=f"lanes:{name}")
-    rt = frame.runtime
-    params = spec.check(dict(PARAMS))
-    out = rt.buffer(f"lanes:{name}:out", frame.shape.padded_pixels * spec.output_dtype.itemsize)
-    state, ready = spec.prepare(frame, params, None)
-    done = spec.enqueue(frame, params, state, out, None, ready)
-    return rt.download_image(out, frame.shape, dtype=spec.output_dtype, wait_for=[done])
+    return spec.run_once(frame, spec.check(dict(PARAMS)), tag=f"lanes:{name}")
 
 
 def main(lanes: int, out_dir: Path) -> None:

@@ -48,11 +48,7 @@ def _step(text: str) -> None:
 def _run(rt: Runtime, name: str, lanes: int, camera, depth, normals) -> np.ndarray:
     spec = methods.kernel(name)
     frame = upload_frame(depth, camera, normals, device=rt, lanes=lanes, tag=f"sanitizer:{name}")
-    params = spec.check(_params(name))
-    out = rt.buffer(f"sanitizer:{name}:out", frame.shape.padded_pixels * spec.output_dtype.itemsize)
-    state, ready = spec.prepare(frame, params, None)
-    done = spec.enqueue(frame, params, state, out, None, ready)
-    return rt.download_image(out, frame.shape, dtype=spec.output_dtype, wait_for=[done])
+    return spec.run_once(frame, spec.check(_params(name)), tag=f"sanitizer:{name}")
 
 
 def main(mode: str, name: str) -> None:

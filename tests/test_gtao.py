@@ -15,10 +15,9 @@ import twins
 import twins_horizon
 from ibao_cl.bilateral import spatial_weights
 from ibao_cl.errors import InputError, InputTypeError
-from ibao_cl.frame import upload_frame
 from ibao_cl.gtao import GTAOParams, enqueue_gtao, gtao, gtao_trace_stride, split_samples
 from ibao_cl.profiler.trace import trace_kernel
-from twin_scenes import ORTHOGRAPHIC, PERSPECTIVE, SCENES, TRACE_SCENES, bumpy
+from twin_scenes import ORTHOGRAPHIC, PERSPECTIVE, SCENES, TRACE_SCENES, bumpy, frame_and_normals, run_pass
 from twin_scenes import TRACE_ORTHOGRAPHIC as TRACE_ORTHO
 from twin_scenes import TRACE_PERSPECTIVE as TRACE_CAMERA
 
@@ -31,19 +30,6 @@ def scene_inputs(scene, camera, given_normals):
     tilt = 30.0 if camera.is_orthographic else 8.0
     depth, normals = SCENES[scene](camera, tilt=tilt).float32()
     return depth, (normals if given_normals else None)
-
-
-def frame_and_normals(depth, camera, normals, lanes=None):
-    frame = upload_frame(depth, camera, normals, lanes=lanes)
-    packed = frame.runtime.download_image(frame.normals, frame.shape, np.uint32, wait_for=frame.events)
-    return frame, packed
-
-
-def run_raw(frame, enqueue, params):
-    rt = frame.runtime
-    out = rt.buffer("test:horizon", frame.shape.padded_pixels * 4)
-    done = enqueue(frame, params, out)
-    return rt.download_image(out, frame.shape, wait_for=[done])
 
 
 def assert_matches_twin(kernel, twin):
@@ -70,7 +56,7 @@ def check_against_twin(scene, kind, given_normals, params, enqueue, twin):
         frame, packed = frame_and_normals(depth, camera, normals, lanes=lanes)
         if expected is None:
             expected = twin(depth, camera, packed, params)
-        assert_matches_twin(run_raw(frame, enqueue, params), expected)
+        assert_matches_twin(run_pass(frame, enqueue, params, tag="test:horizon"), expected)
 
 
 GTAO_PARAMS = {
@@ -92,7 +78,8 @@ def test_gtao_lane_counts_give_identical_bits():
     camera = ibao_cl.Camera.from_fov(53, 29, 60.0)
     depth, _ = bumpy(camera).float32()
     params = GTAOParams.check(radius=1.0, samples=12, steps=3)
-    results = [run_raw(frame_and_normals(depth, camera, None, lanes=n)[0], enqueue_gtao, params) for n in LANES]
+    results = [run_pass(frame_and_normals(depth, camera, None, lanes=n)[0], enqueue_gtao, params, tag="test:horizon")
+               for n in LANES]
     for other in results[1:]:
         assert np.array_equal(results[0], other)
 

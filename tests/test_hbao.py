@@ -22,10 +22,9 @@ import ibao_cl
 import twins
 import twins_hbao
 from ibao_cl.errors import InputError
-from ibao_cl.frame import upload_frame
 from ibao_cl.hbao import HBAOParams, direction_table, enqueue_hbao, hbao_trace_stride, noise_tile
 from ibao_cl.profiler.trace import trace_kernel
-from twin_scenes import ORTHOGRAPHIC, PERSPECTIVE, SCENES, TRACE_SCENES, bumpy
+from twin_scenes import ORTHOGRAPHIC, PERSPECTIVE, SCENES, TRACE_SCENES, bumpy, frame_and_normals, run_pass
 from twin_scenes import TRACE_ORTHOGRAPHIC as TRACE_ORTHO
 from twin_scenes import TRACE_PERSPECTIVE as TRACE_CAMERA
 
@@ -64,12 +63,8 @@ def _twin(depth, camera, packed, params, record=None):
 
 
 def _kernel(depth, camera, normals, params, lanes=None):
-    frame = upload_frame(depth, camera, normals, lanes=lanes)
-    rt = frame.runtime
-    packed = rt.download_image(frame.normals, frame.shape, np.uint32, wait_for=frame.events)
-    out = rt.buffer("test:hbao", frame.shape.padded_pixels * 4)
-    done = enqueue_hbao(frame, params, out)
-    return rt.download_image(out, frame.shape, wait_for=[done]), packed
+    frame, packed = frame_and_normals(depth, camera, normals, lanes=lanes)
+    return run_pass(frame, enqueue_hbao, params, tag="test:hbao"), packed
 
 
 # ---- the kernel is its twin ----------------------------------------------------------------------

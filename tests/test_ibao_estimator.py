@@ -24,6 +24,7 @@ from ibao_cl.errors import InputError
 from ibao_cl.frame import upload_frame
 from ibao_cl.ibao import (DEINTERLEAVE_TAPS, INTERLEAVED_PATTERNS, TILE_SLOTS, IBAOParams, disk_pattern,
                           enqueue_ibao, interleaved_patterns, interleaved_table)
+from twin_scenes import frame_and_normals, run_pass
 
 PAPER = dict(form_factor="bunnell", pattern="fixed", bias=0.05, strength=1.0, power=1.0)
 
@@ -327,11 +328,8 @@ def test_kernel_matches_twin_bit_for_bit(camera, lanes, params):
     params = {"radius": 1.1, "samples": 12, "max_radius_px": 14.0, "bias": 0.2, "strength": 1.0,
               **params}
     checked = IBAOParams.check(**params)
-    frame = upload_frame(depth, camera, normals, device="pocl", lanes=lanes)
-    rt = frame.runtime
-    packed = rt.download_image(frame.normals, frame.shape, np.uint32, wait_for=frame.events)
-    out = rt.buffer("test:ibao-estimator", frame.shape.padded_pixels * 4)
-    kernel = rt.download_image(out, frame.shape, wait_for=[enqueue_ibao(frame, checked, out)])
+    frame, packed = frame_and_normals(depth, camera, normals, lanes=lanes, device="pocl")
+    kernel = run_pass(frame, enqueue_ibao, checked, tag="test:ibao-estimator")
     twin = twins.ibao(depth, camera, packed, disk_pattern(checked.samples), radius=checked.radius,
                       max_radius_px=checked.max_radius_px, bias=checked.bias, strength=checked.strength,
                       form_factor=checked.form_factor,

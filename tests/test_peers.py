@@ -12,8 +12,8 @@ import analytic
 import ibao_cl
 import twins
 from ibao_cl.bench import peers
-from ibao_cl.frame import upload_frame
 from ibao_cl.ibao import IBAOParams
+from twin_scenes import frame_and_normals
 
 needs_numba = pytest.mark.skipif(peers.numba is None, reason="the numba peer needs numba (the bench extra)")
 
@@ -35,8 +35,7 @@ def _view(scene):
     depth, normals = hit.float32()
     depth = depth.copy()
     depth[5, 7], depth[9, 3], depth[20, 40] = np.inf, np.nan, -1.0
-    frame = upload_frame(depth, CAMERA, normals)
-    packed = frame.runtime.download_image(frame.normals, frame.shape, np.uint32, wait_for=frame.events)
+    _, packed = frame_and_normals(depth, CAMERA, normals)
     return depth, normals, np.stack(twins.oct_decode(packed), -1).astype(np.float32)
 
 

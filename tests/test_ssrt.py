@@ -23,11 +23,10 @@ import twins_hbao
 import twins_ssrt
 from ibao_cl import methods
 from ibao_cl.errors import InputError, InputTypeError
-from ibao_cl.frame import upload_frame
 from ibao_cl.hbao import noise_tile
 from ibao_cl.profiler.trace import trace_kernel
 from ibao_cl.ssrt import SSRTParams, enqueue_ssrt, ray_table, ssrt_trace_stride
-from twin_scenes import ORTHOGRAPHIC, PERSPECTIVE, SCENES, TRACE_SCENES
+from twin_scenes import ORTHOGRAPHIC, PERSPECTIVE, SCENES, TRACE_SCENES, frame_and_normals, run_pass
 from twin_scenes import TRACE_ORTHOGRAPHIC as TRACE_ORTHO
 from twin_scenes import TRACE_PERSPECTIVE as TRACE_CAMERA
 
@@ -52,12 +51,8 @@ def _twin(depth, camera, packed, params, record=None):
 
 
 def _kernel(depth, camera, normals, params, lanes=None):
-    frame = upload_frame(depth, camera, normals, lanes=lanes)
-    rt = frame.runtime
-    packed = rt.download_image(frame.normals, frame.shape, np.uint32, wait_for=frame.events)
-    out = rt.buffer("test:ssrt", frame.shape.padded_pixels * 4)
-    done = enqueue_ssrt(frame, params, out)
-    return rt.download_image(out, frame.shape, wait_for=[done]), packed
+    frame, packed = frame_and_normals(depth, camera, normals, lanes=lanes)
+    return run_pass(frame, enqueue_ssrt, params, tag="test:ssrt"), packed
 
 
 @pytest.mark.parametrize("lanes", [1, 4, 8, 16])

@@ -9,10 +9,9 @@ import twins
 from ibao_cl import Camera
 from ibao_cl.errors import InputError
 from ibao_cl.bilateral import BilateralParams, enqueue_bilateral, spatial_weights
-from ibao_cl.frame import upload_frame
 from ibao_cl.ibao import IBAOParams, enqueue_ibao, disk_pattern
 from ibao_cl.ssao import SSAOParams, enqueue_ssao, hemisphere_kernel, rotation_tile
-from twin_scenes import ORTHOGRAPHIC, PERSPECTIVE, SCENES, bumpy
+from twin_scenes import ORTHOGRAPHIC, PERSPECTIVE, SCENES, bumpy, frame_and_normals, run_pass
 
 TOLERANCE = 1e-4
 
@@ -22,19 +21,6 @@ def _inputs(scene, camera, given_normals):
     tilt = 30.0 if camera.is_orthographic else 8.0
     depth, normals = SCENES[scene](camera, tilt=tilt).float32()
     return depth, (normals if given_normals else None)
-
-
-def _frame(depth, camera, normals, lanes=None):
-    frame = upload_frame(depth, camera, normals, lanes=lanes)
-    packed = frame.runtime.download_image(frame.normals, frame.shape, np.uint32, wait_for=frame.events)
-    return frame, packed
-
-
-def _run(frame, enqueue, *args):
-    rt = frame.runtime
-    out = rt.buffer("test:out", frame.shape.padded_pixels * 4)
-    done = enqueue(frame, *args, out)
-    return rt.download_image(out, frame.shape, wait_for=[done])
 
 
 def _assert_close(kernel, twin):
@@ -55,7 +41,7 @@ def _camera(kind):
 def test_normals_match_twin(scene, kind, given):
     camera = _camera(kind)
     depth, normals = _inputs(scene, camera, given)
-    _, packed = _frame(depth, camera, normals)
+    _, packed = frame_and_normals(depth, camera, normals)
     twin = twins.packed_normals(depth, camera, normals)
     decoded_kernel, decoded_twin = np.stack(twins.oct_decode(packed), -1), np.stack(twins.oct_decode(twin), -1)
     assert np.abs(decoded_kernel - decoded_twin).max() <= TOLERANCE
@@ -65,7 +51,7 @@ def test_reconstructed_normals_are_exact_on_planes():
     camera = PERSPECTIVE
     for hit in (analytic.facing_plane(camera), analytic.inclined_plane(camera)):
         depth, exact = hit.float32()
-        _, packed = _frame(depth, camera, None)
+        _, packed = frame_and_normals(depth, camera, None)
         decoded = np.stack(twins.oct_decode(packed), -1)
         assert np.abs(decoded - exact).max() < 2e-3  # 16-bit octahedral storage and float32 positions
 
@@ -75,9 +61,9 @@ def test_reconstructed_normals_are_exact_on_planes():
 def test_ssao_matches_twin(scene, kind, given, samples, radius):
     camera = _camera(kind)
     depth, normals = _inputs(scene, camera, given)
-    frame, packed = _frame(depth, camera, normals)
+    frame, packed = frame_and_normals(depth, camera, normals)
     params = SSAOParams.check(radius=radius, samples=samples, bias=None, intensity=1.3, tile=4, seed=7)
-    kernel = _run(frame, enqueue_ssao, params)
+    kernel = run_pass(frame, enqueue_ssao, params)
     twin = twins.ssao(
         depth, camera, packed, hemisphere_kernel(samples, 7), rotation_tile(4, 7),
         radius=radius, bias=params.bias, intensity=1.3, tile=4,
@@ -94,9 +80,9 @@ POWERS = [0.125, 0.5, 0.875, 1.25, 1.375, 2.0, 2.625, 3.75, 8.0]
 def test_ssao_power_matches_twin_bit_for_bit(scene, kind, given, power):
     camera = _camera(kind)
     depth, normals = _inputs(scene, camera, given)
-    frame, packed = _frame(depth, camera, normals)
+    frame, packed = frame_and_normals(depth, camera, normals)
     params = SSAOParams.check(radius=1.2, samples=12, bias=None, intensity=1.3, tile=4, seed=7, power=power)
-    kernel = _run(frame, enqueue_ssao, params)
+    kernel = run_pass(frame, enqueue_ssao, params)
     twin = twins.ssao(depth, camera, packed, hemisphere_kernel(12, 7), rotation_tile(4, 7),
                       radius=1.2, bias=params.bias, intensity=1.3, tile=4, power=power)
     assert np.array_equal(kernel.view(np.uint32), twin.view(np.uint32))
@@ -108,9 +94,9 @@ def test_ssao_power_lanes_match_twin_bit_for_bit(lanes, power):
     """Every lane count and every eighth: the kernel's x^power is the twin's, bit for bit."""
     camera = Camera.from_fov(53, 29, 60.0)  # partial work-groups
     depth, _ = bumpy(camera).float32()
-    frame, packed = _frame(depth, camera, None, lanes=lanes)
+    frame, packed = frame_and_normals(depth, camera, None, lanes=lanes)
     params = SSAOParams.check(radius=1.0, samples=12, intensity=1.5, seed=1, power=power)
-    kernel = _run(frame, enqueue_ssao, params)
+    kernel = run_pass(frame, enqueue_ssao, params)
     twin = twins.ssao(depth, camera, packed, hemisphere_kernel(12, 1), rotation_tile(4, 1), radius=1.0,
                       bias=params.bias, intensity=1.5, tile=4, power=power)
     assert np.array_equal(kernel.view(np.uint32), twin.view(np.uint32))
@@ -124,9 +110,9 @@ def test_ssao_power_one_is_the_estimate_itself():
     assert np.array_equal(twins.final_power(x, 1.0).view(np.uint32), x.view(np.uint32))
     camera = PERSPECTIVE
     depth, normals = _inputs("bumpy", camera, True)
-    frame, packed = _frame(depth, camera, normals)
+    frame, packed = frame_and_normals(depth, camera, normals)
     params = SSAOParams.check(radius=1.5, samples=16, intensity=2.0, power=1)
-    kernel = _run(frame, enqueue_ssao, params)
+    kernel = run_pass(frame, enqueue_ssao, params)
     occluded = twins.ssao(depth, camera, packed, hemisphere_kernel(16), rotation_tile(4), radius=1.5,
                           bias=params.bias, intensity=2.0, tile=4, power=1.0)
     assert np.array_equal(kernel.view(np.uint32), occluded.view(np.uint32))
@@ -191,10 +177,10 @@ def test_ssao_bad_power_type(power):
 def test_ibao_matches_twin(scene, kind, given, samples, radius, max_px, mip_levels):
     camera = _camera(kind)
     depth, normals = _inputs(scene, camera, given)
-    frame, packed = _frame(depth, camera, normals)
+    frame, packed = frame_and_normals(depth, camera, normals)
     params = IBAOParams.check(radius=radius, samples=samples, max_radius_px=max_px, bias=0.1, strength=1.2,
                               mip_levels=mip_levels)
-    kernel = _run(frame, enqueue_ibao, params)
+    kernel = run_pass(frame, enqueue_ibao, params)
     twin = twins.ibao(depth, camera, packed, disk_pattern(samples), radius=radius, max_radius_px=max_px,
                       bias=0.1, strength=1.2, mip_levels=mip_levels)
     _assert_close(kernel, twin)
@@ -205,10 +191,10 @@ def test_ibao_matches_twin(scene, kind, given, samples, radius, max_px, mip_leve
 def test_ibao_with_the_mip_chain_matches_twin(scene, kind, given, max_px, mip_levels, interleaved):
     camera = _camera(kind)
     depth, normals = _inputs(scene, camera, given)
-    frame, packed = _frame(depth, camera, normals)
+    frame, packed = frame_and_normals(depth, camera, normals)
     params = IBAOParams.check(radius=1.3, samples=12, max_radius_px=max_px, mip_levels=mip_levels,
                               pattern="interleaved" if interleaved else "fixed")
-    kernel = _run(frame, enqueue_ibao, params)
+    kernel = run_pass(frame, enqueue_ibao, params)
     twin = twins.ibao(depth, camera, packed, disk_pattern(12), radius=1.3, max_radius_px=max_px, bias=params.bias,
                       strength=params.strength, interleaved=interleaved,
                       mip_levels=mip_levels)
@@ -236,7 +222,7 @@ def test_surfel_mip_chain_keeps_area_and_plane_depth():
 def test_bilateral_matches_twin(scene, radius, tolerance, normal_power):
     camera = PERSPECTIVE
     depth, _ = _inputs(scene, camera, False)
-    frame, packed = _frame(depth, camera, None)
+    frame, packed = frame_and_normals(depth, camera, None)
     rng = np.random.default_rng(3)
     noisy = rng.uniform(0.2, 1.0, depth.shape).astype(np.float32)
     ao_in, copied = frame.runtime.upload_image("test:noisy", noisy, frame.shape)
@@ -260,7 +246,7 @@ def test_bilateral_row_loads_match_twin_bit_for_bit(lanes, radius, tolerance, no
     """
     camera = Camera.from_fov(99, 21, 60.0)
     depth, normals = bumpy(camera).float32()
-    frame, packed = _frame(depth, camera, normals, lanes=lanes)
+    frame, packed = frame_and_normals(depth, camera, normals, lanes=lanes)
     noisy = np.random.default_rng(11).uniform(0.0, 1.0, depth.shape).astype(np.float32)
     rt = frame.runtime
     ao_in, copied = rt.upload_image("test:noisy", noisy, frame.shape)
@@ -280,14 +266,14 @@ def test_lane_counts_give_identical_bits(method):
     depth, _ = bumpy(camera).float32()
     results = []
     for lanes in (1, 4, 8, 16):
-        frame, packed = _frame(depth, camera, None, lanes=lanes)
+        frame, packed = frame_and_normals(depth, camera, None, lanes=lanes)
         if method == "normals":
             results.append(packed)
         elif method == "ssao":
-            results.append(_run(frame, enqueue_ssao, SSAOParams.check(
+            results.append(run_pass(frame, enqueue_ssao, SSAOParams.check(
                 radius=1.0, samples=12, bias=None, intensity=1.0, tile=4, seed=1)))
         else:
-            results.append(_run(frame, enqueue_ibao, IBAOParams.check(
+            results.append(run_pass(frame, enqueue_ibao, IBAOParams.check(
                 radius=1.0, samples=12, max_radius_px=16.0, bias=0.1, strength=1.0)))
     for other in results[1:]:
         assert np.array_equal(results[0], other)

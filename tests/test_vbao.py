@@ -18,8 +18,9 @@ from ibao_cl.gtao import GTAOParams, gtao
 from ibao_cl.vbao import THICKNESS_FRACTION, VBAOParams, enqueue_vbao, vbao
 from test_gtao import (ANALYTIC_ORTHOGRAPHIC, ANALYTIC_PERSPECTIVE, CASES, LANES, NORMAL_MODES, ORTHOGRAPHIC,
                        PERSPECTIVE, PLANES, PROPERTY_SETTINGS, TRACE_CAMERA, TRACE_ORTHO, TRACE_SCENES, bumpy,
-                       check_against_twin, check_crease, check_trace, frame_and_normals, plane_hit, random_scenes,
-                       run_method, run_raw, scene_inputs, trace_inputs, traced_run)
+                       check_against_twin, check_crease, check_trace, plane_hit, random_scenes,
+                       run_method, scene_inputs, trace_inputs, traced_run)
+from twin_scenes import frame_and_normals, run_pass
 
 VBAO_PARAMS = {
     "defaults": dict(radius=1.5, samples=16),
@@ -39,7 +40,8 @@ def test_vbao_lane_counts_give_identical_bits():
     camera = ibao_cl.Camera.from_fov(53, 29, 60.0)
     depth, _ = bumpy(camera).float32()
     params = VBAOParams.check(radius=1.0, samples=12, steps=3, thickness=0.2)
-    results = [run_raw(frame_and_normals(depth, camera, None, lanes=n)[0], enqueue_vbao, params) for n in LANES]
+    results = [run_pass(frame_and_normals(depth, camera, None, lanes=n)[0], enqueue_vbao, params, tag="test:horizon")
+               for n in LANES]
     for other in results[1:]:
         assert np.array_equal(results[0], other)
 

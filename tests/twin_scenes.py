@@ -11,6 +11,7 @@ import numpy as np
 
 import analytic
 from ibao_cl.camera import Camera
+from ibao_cl.frame import upload_frame
 
 PERSPECTIVE = Camera.from_fov(48, 36, 60.0)
 ORTHOGRAPHIC = Camera.orthographic(48, 36, 8.0)  # 6 world units across
@@ -57,3 +58,18 @@ TRACE_SCENES = {
     "random-1": lambda c: random_hit(c, 1),
     "random-2": lambda c: random_hit(c, 2),
 }
+
+
+def frame_and_normals(depth, camera, normals, *, lanes=None, device=None):
+    """The frame on the device and the octahedral normals its kernels read (what the twins take)."""
+    frame = upload_frame(depth, camera, normals, lanes=lanes, device=device)
+    packed = frame.runtime.download_image(frame.normals, frame.shape, np.uint32, wait_for=frame.events)
+    return frame, packed
+
+
+def run_pass(frame, enqueue, *args, tag: str = "test:out"):
+    """``enqueue(frame, *args, out)`` into a float image buffer ``tag``: its output, downloaded."""
+    rt = frame.runtime
+    out = rt.buffer(tag, frame.shape.padded_pixels * 4)
+    done = enqueue(frame, *args, out)
+    return rt.download_image(out, frame.shape, wait_for=[done])

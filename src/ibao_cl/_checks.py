@@ -239,6 +239,27 @@ def integer(name: str, value, lo: int, hi: int) -> int:
     return int(value)
 
 
+#: Side of a method's noise tile, pixels (SSAO's rotations, HBAO's and SSRT's turns and jitters), and
+#: the largest seed of the tables drawn for it (an int32).
+MAX_TILE = 64
+MAX_SEED = 2**31 - 1
+
+
+def ao_radius(value) -> float:
+    """The AO radius R, world units within :data:`RADIUS_RANGE` (out of range: the rescaling hint)."""
+    return bounded("radius", value, RADIUS_RANGE, unit="world units", hint=RESCALE_HINT)
+
+
+def tile_side(value) -> int:
+    """``tile``, the side of a method's noise tile: 1 to :data:`MAX_TILE` pixels."""
+    return integer("tile", value, 1, MAX_TILE)
+
+
+def seed(value) -> int:
+    """``seed`` of a method's random tables: 0 to :data:`MAX_SEED`."""
+    return integer("seed", value, 0, MAX_SEED)
+
+
 def power_of_two(name: str, value) -> int:
     """``value`` as an int that is a positive power of two (cache lines, sectors, texels, tiles)."""
     if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1 or value & (value - 1):

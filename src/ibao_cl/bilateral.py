@@ -11,7 +11,6 @@ import numpy as np
 from . import _checks
 from .camera import Camera
 from .frame import DeviceFrame, upload_frame
-from .tracing import trace_switches
 
 MAX_RADIUS = 8
 #: Defaults of the filter: a 5 x 5 window (covering the 4 x 4 noise tiles), zero weight at a 10 % depth step,
@@ -64,17 +63,12 @@ def bilateral_trace_stride(frame: DeviceFrame, params: BilateralParams) -> int:
 
 def enqueue_bilateral(frame: DeviceFrame, params: BilateralParams, ao_in, out, *, trace=None, wait_for=None):
     """Enqueue the filter of device image ``ao_in`` into ``out`` (both pitched like ``frame``)."""
-    rt = frame.runtime
-    defines = frame.defines("bilateral", RADIUS=params.blur_radius, NORMAL_POWER=params.normal_power)
-    trace_args = trace_switches(defines, trace, bilateral_trace_stride(frame, params))
-    kernel = rt.kernel("bilateral.cl", "bilateral", defines)
-    weights = rt.constant("bilateral:spatial", spatial_weights(params.blur_radius, params.sigma))
-    s = frame.shape
-    return rt.run(
-        kernel, frame.ndrange("bilateral"),
-        ao_in, frame.depth, frame.normals, out, weights,
-        np.int32(s.width), np.int32(s.height), np.int32(s.pitch), np.float32(params.depth_tolerance), *trace_args,
-        wait_for=list(frame.events) + list(wait_for or []),
+    weights = frame.runtime.constant("bilateral:spatial", spatial_weights(params.blur_radius, params.sigma))
+    return frame.launch(
+        "bilateral", "bilateral.cl", "bilateral",
+        ao_in, frame.depth, frame.normals, out, weights, *frame.image_args(), np.float32(params.depth_tolerance),
+        defines={"RADIUS": params.blur_radius, "NORMAL_POWER": params.normal_power}, trace=trace,
+        trace_stride=bilateral_trace_stride(frame, params), wait_for=wait_for,
     )
 
 

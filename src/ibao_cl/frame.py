@@ -36,13 +36,15 @@ class DeviceFrame:
     #: non-blocking copy's event when it is released, holding the GIL, which stalls every other thread).
     transfers: list = field(default_factory=list)
 
+    def image_args(self) -> tuple:
+        """``width, height, pitch`` as the kernels take them (kernels/common.h, IMAGE_PARAMS)."""
+        s = self.shape
+        return np.int32(s.width), np.int32(s.height), np.int32(s.pitch)
+
     def camera_args(self) -> tuple:
-        """``width, height, pitch, fx, fy, cx, cy`` as the kernels take them."""
-        c, s = self.camera, self.shape
-        return (
-            np.int32(s.width), np.int32(s.height), np.int32(s.pitch),
-            np.float32(c.fx), np.float32(c.fy), np.float32(c.cx), np.float32(c.cy),
-        )
+        """``width, height, pitch, fx, fy, cx, cy`` as the kernels take them (kernels/common.h, CAMERA_PARAMS)."""
+        c = self.camera
+        return (*self.image_args(), np.float32(c.fx), np.float32(c.fy), np.float32(c.cx), np.float32(c.cy))
 
     def lanes(self, kernel: str) -> int:
         """Pixels per work-item of ``kernel`` on this frame (fixed by the shape, or the device's choice)."""
@@ -55,6 +57,23 @@ class DeviceFrame:
     def ndrange(self, kernel: str):
         """``(global_size, local_size)`` of ``kernel`` on this frame."""
         return self.shape.ndrange(self.lanes(kernel))
+
+    def launch(self, kernel: str, source: str, entry: str, *args, defines: dict | None = None, trace=None,
+               trace_stride: int = 0, ndrange=None, wait_for=None):
+        """Build ``entry`` of ``kernels/<source>`` for ``kernel``'s lanes on this frame and run it with ``args``.
+
+        ``defines`` are the build's own switches on top of :meth:`defines`;
+        ``trace`` (None: untraced) adds the trace switches with
+        ``trace_stride`` slots per work-item and the trace buffer after
+        ``args``; ``ndrange`` (default: :meth:`ndrange`, the frame's pixels)
+        the launch's ``(global_size, local_size)``.  The launch waits for
+        this frame's events and ``wait_for``; returns its event.
+        """
+        rt = self.runtime
+        built = self.defines(kernel, **(defines or {}))
+        trace_args = trace_switches(built, trace, trace_stride)
+        return rt.run(rt.kernel(source, entry, built), self.ndrange(kernel) if ndrange is None else ndrange,
+                      *args, *trace_args, wait_for=list(self.events) + list(wait_for or []))
 
 
 def check_inputs(depth, camera: Camera, normals=None) -> tuple[np.ndarray, np.ndarray | None]:
@@ -120,21 +139,13 @@ def enqueue_normals(frame: DeviceFrame, normals: np.ndarray | None, *, tag: str 
 
     ``copy_queue``: where the given normals' copy goes (default the runtime's queue).
     """
-    rt = frame.runtime
     target = frame.normals if out is None else out
-    defines = frame.defines("normals")
-    trace_args = trace_switches(defines, trace, PACK_TRACE_STRIDE if normals is not None else RECONSTRUCT_TRACE_STRIDE)
     if normals is None:
-        kernel = rt.kernel("normals.cl", "reconstruct_normals", defines)
-        args = (frame.depth, target)
-        wait = list(frame.events)
-    else:
-        given, copied = rt.upload_image(f"{tag}:given_normals", normals, frame.shape, queue=copy_queue)
-        if copy_queue is not None:
-            copy_queue.flush()  # before the kernels' queue waits for it
-        frame.transfers.append(copied)
-        kernel = rt.kernel("normals.cl", "pack_normals", defines)
-        args = (frame.depth, given, target)
-        wait = list(frame.events) + [copied]
-    return rt.run(kernel, frame.ndrange("normals"), *args, *frame.camera_args(), *trace_args,
-                  wait_for=wait + list(wait_for or []))
+        return frame.launch("normals", "normals.cl", "reconstruct_normals", frame.depth, target, *frame.camera_args(),
+                            trace=trace, trace_stride=RECONSTRUCT_TRACE_STRIDE, wait_for=wait_for)
+    given, copied = frame.runtime.upload_image(f"{tag}:given_normals", normals, frame.shape, queue=copy_queue)
+    if copy_queue is not None:
+        copy_queue.flush()  # before the kernels' queue waits for it
+    frame.transfers.append(copied)
+    return frame.launch("normals", "normals.cl", "pack_normals", frame.depth, given, target, *frame.camera_args(),
+                        trace=trace, trace_stride=PACK_TRACE_STRIDE, wait_for=[copied, *(wait_for or [])])

@@ -20,7 +20,6 @@ from .camera import Camera
 from .errors import InputError
 from .frame import DeviceFrame
 from .pipeline import run
-from .tracing import trace_switches
 
 MAX_SAMPLES = 256
 #: Sides of the noise tile the kernels accept (Bayer matrices are powers of two).
@@ -123,7 +122,7 @@ def _check_common(radius, samples, steps, falloff, power, tile) -> dict:
     if falloff > 1.0:
         raise InputError(f"falloff must be a fraction of the radius in (0, 1], got {falloff!r}")
     return dict(
-        radius=_checks.bounded("radius", radius, _checks.RADIUS_RANGE, unit="world units", hint=_checks.RESCALE_HINT),
+        radius=_checks.ao_radius(radius),
         samples=slices * steps * 2,
         slices=slices,
         steps=steps,
@@ -177,15 +176,12 @@ def gtao_trace_stride(frame: DeviceFrame, params: GTAOParams) -> int:
 def enqueue_horizon(kernel_name: str, frame: DeviceFrame, params, out, *, trace=None, wait_for=None):
     """Enqueue ``gtao`` or ``vbao`` (kernels/gtao.cl) for ``params`` into device buffer ``out``; returns the event."""
     rt = frame.runtime
-    defines = frame.defines(kernel_name, **params.defines())
-    trace_args = trace_switches(defines, trace, horizon_trace_stride(frame, params))
-    kernel = rt.kernel("gtao.cl", kernel_name, defines)
     slices = rt.constant("gtao:slices", slice_directions(params.slices))
     noise = rt.constant("gtao:noise", noise_tile(params.tile, params.slices))
-    return rt.run(
-        kernel, frame.ndrange(kernel_name),
-        frame.depth, frame.normals, out, slices, noise, *frame.camera_args(), *params.scalar_args(), *trace_args,
-        wait_for=list(frame.events) + list(wait_for or []),
+    return frame.launch(
+        kernel_name, "gtao.cl", kernel_name,
+        frame.depth, frame.normals, out, slices, noise, *frame.camera_args(), *params.scalar_args(),
+        defines=params.defines(), trace=trace, trace_stride=horizon_trace_stride(frame, params), wait_for=wait_for,
     )
 
 

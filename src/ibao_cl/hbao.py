@@ -14,7 +14,6 @@ from .bilateral import Filtered, enqueue_filtered
 from .camera import Camera
 from .frame import DeviceFrame
 from .pipeline import run
-from .tracing import trace_switches
 
 MAX_SAMPLES = 256
 MAX_DIRECTIONS = 64
@@ -95,15 +94,14 @@ class HBAOParams:
         """Checked parameters; the defaults are :func:`hbao`'s."""
         samples = _checks.integer("samples", samples, 1, MAX_SAMPLES)
         return cls(
-            radius=_checks.bounded("radius", radius, _checks.RADIUS_RANGE, unit="world units",
-                                   hint=_checks.RESCALE_HINT),
+            radius=_checks.ao_radius(radius),
             samples=samples,
             directions=min(_checks.integer("directions", directions, 1, MAX_DIRECTIONS), samples),
             bias=_checks.bounded("bias", bias, BIAS_RANGE, unit="radians"),
             falloff=_checks.bounded("falloff", falloff, FALLOFF_RANGE),
             strength=_checks.bounded("strength", strength, _checks.GAIN_RANGE),
-            tile=_checks.integer("tile", tile, 1, 64),
-            seed=_checks.integer("seed", seed, 0, 2**31 - 1),
+            tile=_checks.tile_side(tile),
+            seed=_checks.seed(seed),
             power=_checks.eighths("power", power),
         )
 
@@ -130,19 +128,16 @@ def hbao_trace_stride(frame: DeviceFrame, params: HBAOParams) -> int:
 def enqueue_hbao(frame: DeviceFrame, params: HBAOParams, out, *, trace=None, wait_for=None):
     """Enqueue the raw HBAO kernel on ``frame`` writing into device buffer ``out``; returns the event."""
     rt = frame.runtime
-    defines = frame.defines("hbao", **params.defines())
-    trace_args = trace_switches(defines, trace, hbao_trace_stride(frame, params))
-    kernel = rt.kernel("hbao.cl", "hbao", defines)
     directions = rt.constant("hbao:directions", direction_table(params.directions))
     noise = rt.constant("hbao:noise", noise_tile(params.tile, params.directions, params.seed))
     power_whole, power_eighths = params.power_parts
-    return rt.run(
-        kernel, frame.ndrange("hbao"),
+    return frame.launch(
+        "hbao", "hbao.cl", "hbao",
         frame.depth, frame.normals, out, directions, noise, *frame.camera_args(),
         np.float32(params.radius), np.float32(params.bias), np.float32(math.cos(2.0 * params.bias)),
         np.float32(math.sin(2.0 * params.bias)), np.float32(params.falloff), np.float32(params.strength),
-        np.int32(power_whole), np.int32(power_eighths), *trace_args,
-        wait_for=list(frame.events) + list(wait_for or []),
+        np.int32(power_whole), np.int32(power_eighths),
+        defines=params.defines(), trace=trace, trace_stride=hbao_trace_stride(frame, params), wait_for=wait_for,
     )
 
 

@@ -13,7 +13,6 @@ from .errors import InputError, ResourceError
 from .frame import DeviceFrame
 from .pipeline import run
 from .runtime import LaunchShape
-from .tracing import trace_switches
 
 MAX_SAMPLES = 256
 #: Form factors and sampling patterns of kernels/ibao.cl: the build passes the form factor by name
@@ -160,8 +159,7 @@ class IBAOParams:
         power = _checks.eighths("power", power)
         mip_levels = _checks.integer("mip_levels", mip_levels, 0, MAX_MIP_LEVELS)
         return cls(
-            radius=_checks.bounded("radius", radius, _checks.RADIUS_RANGE, unit="world units",
-                                   hint=_checks.RESCALE_HINT),
+            radius=_checks.ao_radius(radius),
             samples=_checks.integer("samples", samples, 1, MAX_SAMPLES),
             max_radius_px=_checks.bounded("max_radius_px", max_radius_px, (0.0, _checks.MAX_RADIUS_PX_MAX),
                                           unit="pixels", open_low=True),
@@ -265,14 +263,8 @@ def enqueue_surfels(frame: DeviceFrame, params: IBAOParams, surfels, *, trace=No
         raise ValueError(f"surfels holds {surfels.size} bytes; the surfels of a {frame.shape.width}x"
                          f"{frame.shape.height} frame with {params.mip_levels} mip levels need {needed} "
                          f"(allocate it with surfel_buffer)")
-    rt = frame.runtime
-    defines = frame.defines("ibao", **params.defines())
-    trace_args = trace_switches(defines, trace, SURFELS_TRACE_STRIDE)
-    kernel = rt.kernel("ibao.cl", "ibao_surfels", defines)
-    last = rt.run(
-        kernel, frame.ndrange("ibao"), frame.depth, frame.normals, surfels, *frame.camera_args(), *trace_args,
-        wait_for=list(frame.events) + list(wait_for or []),
-    )
+    last = frame.launch("ibao", "ibao.cl", "ibao_surfels", frame.depth, frame.normals, surfels, *frame.camera_args(),
+                        defines=params.defines(), trace=trace, trace_stride=SURFELS_TRACE_STRIDE, wait_for=wait_for)
     if events is not None:
         events.append(last)
     for level in range(1, params.mip_levels + 1):
@@ -286,19 +278,17 @@ def enqueue_surfel_mip(frame: DeviceFrame, params: IBAOParams, chain, level: int
     """Enqueue ``ibao_surfel_mip``: level ``level`` of the surfel mip chain in ``chain`` from level ``level - 1``."""
     if not 1 <= level <= params.mip_levels:
         raise ValueError(f"level must lie in [1, {params.mip_levels}], got {level!r}")
-    rt = frame.runtime
-    defines = frame.defines("ibao", **params.defines())
-    trace_args = trace_switches(defines, trace, MIP_TRACE_STRIDE)
     shapes = mip_shapes(frame.shape, level)
     layout = mip_layout(frame.shape, level)
     src, dst = shapes[level - 1], shapes[level]
     # Traced, over the frame's grid: the trace's items are then pixels of one geometry, as the replay models them.
     ndrange = frame.ndrange("ibao") if trace is not None else dst.ndrange(frame.lanes("ibao"))
-    return rt.run(
-        rt.kernel("ibao.cl", "ibao_surfel_mip", defines), ndrange, chain,
+    return frame.launch(
+        "ibao", "ibao.cl", "ibao_surfel_mip", chain,
         np.int32(layout[2 * level - 2]), np.int32(src.width), np.int32(src.height), np.int32(src.pitch),
         np.int32(level - 1), np.int32(layout[2 * level]), np.int32(dst.width), np.int32(dst.height),
-        np.int32(dst.pitch), *trace_args, wait_for=list(frame.events) + list(wait_for or []),
+        np.int32(dst.pitch), defines=params.defines(), trace=trace, trace_stride=MIP_TRACE_STRIDE, ndrange=ndrange,
+        wait_for=wait_for,
     )
 
 
@@ -384,26 +374,24 @@ def enqueue_ibao(frame: DeviceFrame, params: IBAOParams, out, *, surfels=None, t
     if surfels is None:
         surfels = surfel_buffer(frame, params)
         wait.append(enqueue_surfels(frame, params, surfels, events=events))
-    defines = frame.defines("ibao", **params.defines())
+    defines = params.defines()
     apron = tile_apron(frame, params, tile)
     if apron:
         group_w, group_h = frame.ndrange("ibao")[1]
         defines.update(IBAO_LOCAL_TILE=apron, GROUP_W=group_w, GROUP_H=group_h)
-    trace_args = trace_switches(defines, trace, ibao_trace_stride(frame, params, tile))
-    kernel = rt.kernel("ibao.cl", "ibao", defines)
     pattern = rt.constant(f"ibao:pattern:{params.pattern}", params.pattern_table())
     layout = mip_layout(frame.shape, params.mip_levels)
     levels = rt.constant("ibao:mip-layout", layout)
     filtered = params.filtered and deinterleave
     raw = rt.buffer("ibao:raw", frame.shape.padded_pixels * 4) if filtered else out
     power_whole, power_eighths = params.power_parts
-    sampled = rt.run(
-        kernel, frame.ndrange("ibao"),
+    sampled = frame.launch(
+        "ibao", "ibao.cl", "ibao",
         surfels, frame.normals, raw, pattern, levels, *frame.camera_args(),
         np.float32(params.radius), np.float32(params.max_radius_px),
         np.float32(params.bias), np.float32(params.strength), np.float32(params.gain),
-        np.int32(power_whole), np.int32(power_eighths), *trace_args,
-        wait_for=list(frame.events) + wait,
+        np.int32(power_whole), np.int32(power_eighths),
+        defines=defines, trace=trace, trace_stride=ibao_trace_stride(frame, params, tile), wait_for=wait,
     )
     if events is not None:
         events.append(sampled)
@@ -435,14 +423,9 @@ def enqueue_deinterleave_pass(frame: DeviceFrame, params: IBAOParams, axis: str,
     """Enqueue one pass of the de-interleaving filter, ``axis`` "rows" or "columns": ``ao_in`` -> ``out``."""
     if axis not in DEINTERLEAVE_AXES:
         raise ValueError(f"axis must be one of {DEINTERLEAVE_AXES}, got {axis!r}")
-    rt = frame.runtime
-    defines = frame.defines("ibao", **params.defines())
-    trace_args = trace_switches(defines, trace, DEINTERLEAVE_TRACE_STRIDE)
-    s = frame.shape
-    return rt.run(rt.kernel("ibao.cl", f"ibao_deinterleave_{axis}", defines), frame.ndrange("ibao"),
-                  ao_in, frame.depth, out, np.int32(s.width), np.int32(s.height), np.int32(s.pitch),
-                  np.float32(FILTER_DEPTH_TOLERANCE), *trace_args,
-                  wait_for=list(frame.events) + list(wait_for or []))
+    return frame.launch("ibao", "ibao.cl", f"ibao_deinterleave_{axis}", ao_in, frame.depth, out, *frame.image_args(),
+                        np.float32(FILTER_DEPTH_TOLERANCE), defines=params.defines(), trace=trace,
+                        trace_stride=DEINTERLEAVE_TRACE_STRIDE, wait_for=wait_for)
 
 
 def enqueue_ibao_method(frame: DeviceFrame, params: IBAOParams, out) -> list:

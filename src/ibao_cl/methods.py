@@ -63,6 +63,14 @@ class Kernel:
     lanes: int | None = None  #: pixels per work-item it must run with (None: the device's choice)
     reconstructs_normals: bool = False  #: it ignores given normals
 
+    def run_once(self, frame: DeviceFrame, params, *, tag: str = "kernel") -> np.ndarray:
+        """The pass run once, untraced, on a resident ``frame`` with its inputs prepared: its output image."""
+        rt = frame.runtime
+        out = rt.buffer(f"{tag}:out", frame.shape.padded_pixels * self.output_dtype.itemsize)
+        state, ready = self.prepare(frame, params, None)
+        done = self.enqueue(frame, params, state, out, None, ready)
+        return rt.download_image(out, frame.shape, dtype=self.output_dtype, wait_for=[done])
+
 
 @dataclass(frozen=True)
 class Method:

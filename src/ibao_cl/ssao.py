@@ -13,7 +13,6 @@ from .bilateral import Filtered, enqueue_filtered
 from .camera import Camera
 from .frame import DeviceFrame
 from .pipeline import run
-from .tracing import trace_switches
 
 MAX_SAMPLES = 256
 #: Sample directions keep at least this cosine to the tangent plane's normal
@@ -89,7 +88,7 @@ class SSAOParams:
     def check(cls, *, radius=1.0, samples=16, bias=None, intensity=INTENSITY, power=POWER, tile=TILE,
               seed=DEFAULT_SEED) -> SSAOParams:
         """Checked parameters; the defaults are :func:`ssao`'s (tuned: README, "Defaults")."""
-        radius = _checks.bounded("radius", radius, _checks.RADIUS_RANGE, unit="world units", hint=_checks.RESCALE_HINT)
+        radius = _checks.ao_radius(radius)
         if bias is None:
             bias = BIAS_FRACTION * radius
         else:
@@ -99,8 +98,8 @@ class SSAOParams:
             samples=_checks.integer("samples", samples, 1, MAX_SAMPLES),
             bias=bias,
             intensity=_checks.bounded("intensity", intensity, _checks.GAIN_RANGE),
-            tile=_checks.integer("tile", tile, 1, 64),
-            seed=_checks.integer("seed", seed, 0, 2**31 - 1),
+            tile=_checks.tile_side(tile),
+            seed=_checks.seed(seed),
             power=_checks.eighths("power", power),
         )
 
@@ -118,18 +117,16 @@ def ssao_trace_stride(frame: DeviceFrame, params: SSAOParams) -> int:
 def enqueue_ssao(frame: DeviceFrame, params: SSAOParams, out, *, trace=None, wait_for=None):
     """Enqueue the raw SSAO kernel on ``frame`` writing into device buffer ``out``; returns the event."""
     rt = frame.runtime
-    defines = frame.defines("ssao", NS=params.samples, TILE=params.tile)
-    trace_args = trace_switches(defines, trace, ssao_trace_stride(frame, params))
-    kernel = rt.kernel("ssao.cl", "ssao", defines)
     points = rt.constant("ssao:kernel", hemisphere_kernel(params.samples, params.seed))
     tile = rt.constant("ssao:tile", rotation_tile(params.tile, params.seed))
     power_whole, power_eighths = params.power_parts
-    return rt.run(
-        kernel, frame.ndrange("ssao"),
+    return frame.launch(
+        "ssao", "ssao.cl", "ssao",
         frame.depth, frame.normals, out, points, tile, *frame.camera_args(),
         np.float32(params.radius), np.float32(params.bias), np.float32(params.intensity),
-        np.int32(power_whole), np.int32(power_eighths), *trace_args,
-        wait_for=list(frame.events) + list(wait_for or []),
+        np.int32(power_whole), np.int32(power_eighths),
+        defines={"NS": params.samples, "TILE": params.tile}, trace=trace,
+        trace_stride=ssao_trace_stride(frame, params), wait_for=wait_for,
     )
 
 

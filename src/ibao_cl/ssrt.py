@@ -20,7 +20,6 @@ from .camera import Camera
 from .frame import DeviceFrame
 from .hbao import noise_tile
 from .pipeline import run
-from .tracing import trace_switches
 
 #: Defaults: 64 cosine-weighted rays of 24 steps each, occluders half the radius deep (the march the
 #: quality figures call the ray-march limit).
@@ -69,16 +68,15 @@ class SSRTParams:
     def check(cls, *, radius=1.0, rays=RAYS, steps=STEPS, thickness=None, tile=TILE,
               seed=DEFAULT_SEED) -> SSRTParams:
         """Checked parameters; the defaults are :func:`ssrt`'s (``thickness`` None: half the radius)."""
-        radius = _checks.bounded("radius", radius, _checks.RADIUS_RANGE, unit="world units",
-                                 hint=_checks.RESCALE_HINT)
+        radius = _checks.ao_radius(radius)
         thickness = THICKNESS_FRACTION * radius if thickness is None else thickness
         return cls(
             radius=radius,
             rays=_checks.integer("rays", rays, 1, MAX_RAYS),
             steps=_checks.integer("steps", steps, 1, MAX_STEPS),
             thickness=_checks.bounded("thickness", thickness, THICKNESS_RANGE, unit="world units", open_low=True),
-            tile=_checks.integer("tile", tile, 1, 64),
-            seed=_checks.integer("seed", seed, 0, 2**31 - 1),
+            tile=_checks.tile_side(tile),
+            seed=_checks.seed(seed),
         )
 
     def defines(self) -> dict:
@@ -93,16 +91,13 @@ def ssrt_trace_stride(frame: DeviceFrame, params: SSRTParams) -> int:
 def enqueue_ssrt(frame: DeviceFrame, params: SSRTParams, out, *, trace=None, wait_for=None):
     """Enqueue the ray march on ``frame`` writing into device buffer ``out``; returns the event."""
     rt = frame.runtime
-    defines = frame.defines("ssrt", **params.defines())
-    trace_args = trace_switches(defines, trace, ssrt_trace_stride(frame, params))
-    kernel = rt.kernel("ssrt.cl", "ssrt", defines)
     rays = rt.constant("ssrt:rays", ray_table(params.rays))
     noise = rt.constant("ssrt:noise", noise_tile(params.tile, 1, params.seed))
-    return rt.run(
-        kernel, frame.ndrange("ssrt"),
+    return frame.launch(
+        "ssrt", "ssrt.cl", "ssrt",
         frame.depth, frame.normals, out, rays, noise, *frame.camera_args(),
-        np.float32(params.radius), np.float32(params.thickness), *trace_args,
-        wait_for=list(frame.events) + list(wait_for or []),
+        np.float32(params.radius), np.float32(params.thickness),
+        defines=params.defines(), trace=trace, trace_stride=ssrt_trace_stride(frame, params), wait_for=wait_for,
     )
 
 
