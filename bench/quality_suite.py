@@ -94,7 +94,7 @@ FIGURES = ("r", "rmse", "ssim", "gradient_rmse", "noise", "bias")
 
 PROCEDURAL = ("nave", "spheres", "stairs", "crease")
 #: Furnished rooms (bench/rooms.py): procedural too, so always there.
-FURNISHED = ("living-room", "study")
+FURNISHED = tuple(rooms.ROOMS)
 REAL = ("sponza", "bunny-room", "dragon-room", "monastery")
 #: Fixed split of *scenes*: defaults are chosen on "tune" and reported on "eval"; each side has a
 #: furnished room and a real mesh of architecture.
@@ -167,6 +167,8 @@ MONASTERY_VIEWS = (
     View("mid", eye=(10.0, 3.4, 5.0), target=(0.0, 4.0, 22.0)),  # a hall's front, its terrace and stairs
     View("far", eye=(22.0, 2.4, -12.0), target=(-20.0, 3.0, 12.0)),  # across the courtyard, the floor grazing
 )
+#: The real scenes used as their files have them (no room around them), and their views.
+ARCHITECTURE_VIEWS = {"sponza": SPONZA_VIEWS, "monastery": MONASTERY_VIEWS}
 #: Views of the furnished rooms (bench/rooms.py): standing across the room, from a corner, a seated
 #: eye below the table tops, and about a metre from contacts under and behind the furniture.
 FURNISHED_VIEWS = {
@@ -232,10 +234,8 @@ def build_scene(name: str, folder: Path) -> SuiteScene:
         return procedural(name)
     if name in FURNISHED:
         return SuiteScene(name, rooms.ROOMS[name](), FURNISHED_VIEWS[name], "procedural")
-    if name == "sponza":
-        return SuiteScene(name, load(folder / MESH_FILES[name]), SPONZA_VIEWS, MESH_FILES[name])
-    if name == "monastery":
-        return SuiteScene(name, load(folder / MESH_FILES[name]), MONASTERY_VIEWS, MESH_FILES[name])
+    if name in ARCHITECTURE_VIEWS:
+        return SuiteScene(name, load(folder / MESH_FILES[name]), ARCHITECTURE_VIEWS[name], MESH_FILES[name])
     if name.endswith("-room") and name[: -len("-room")] in MODEL_ROTATIONS:
         return model_room(name[: -len("-room")], folder)
     raise ValueError(f"unknown suite scene {name!r}; choose from {', '.join(PROCEDURAL + FURNISHED + REAL)}")

@@ -13,9 +13,9 @@ boxes and cylinders (metres, +y up, the floor at y = 0), deterministic (no rando
   five-spoke base, two bookshelves against the left wall, boxes stacked in a corner, a stool, a bin, a
   radiator under a window sill, a bench with shoes under it.
 
-Each room has four views (:data:`LIVING_ROOM_VIEWS`, :data:`STUDY_VIEWS`): ``across`` (standing, the
-room seen across), ``diagonal`` (from a corner), ``low`` (a seated eye under the table tops) and
-``close`` (about a metre from the contacts under and behind the furniture).
+The quality suite gives each room four views (``quality_suite.FURNISHED_VIEWS``): ``across``
+(standing, the room seen across), ``diagonal`` (from a corner), ``low`` (a seated eye under the table
+tops) and ``close`` (about a metre from the contacts under and behind the furniture).
 """
 
 from __future__ import annotations
@@ -102,7 +102,7 @@ def bookshelf(x0: float, z0: float, x1: float, z1: float, height: float, shelves
     for k in range(shelves + 1):
         y = min(k * step, height - t)
         out.append(box((x0 + t, y, z0), (x1 - t, y + t, z1)))
-        if 0 < k < shelves or k == 0:
+        if k < shelves:  # books on every board but the top
             heights = (0.22, 0.26, 0.19, 0.24, 0.28, 0.2)[k % 3:] + (0.23, 0.21)
             out += books(x0 + t + 0.01, x0 + t + 0.01 + fill * (x1 - x0 - 2 * t), y + t, z0 + 0.015,
                          (z1 - z0) - 0.03, [min(h, step - 0.04) for h in heights], gap=0.05)
@@ -121,10 +121,7 @@ def turned(parts: list, quarter_turns: int, about=(0.0, 0.0)) -> list:
 def sofa(x0: float, x1: float, z_back: float) -> list:
     """A sofa from x0 to x1 with its back at ``z_back`` (facing +z): a base on short feet, back, arms, cushions."""
     depth, feet = 0.9, 0.08
-    out = [box((x0 + 0.05, 0.0, z_back + 0.05), (x0 + 0.11, feet, z_back + 0.11)),
-           box((x1 - 0.11, 0.0, z_back + 0.05), (x1 - 0.05, feet, z_back + 0.11)),
-           box((x0 + 0.05, 0.0, z_back + depth - 0.11), (x0 + 0.11, feet, z_back + depth - 0.05)),
-           box((x1 - 0.11, 0.0, z_back + depth - 0.11), (x1 - 0.05, feet, z_back + depth - 0.05)),
+    out = [*legs(x0, z_back, x1, z_back + depth, feet, 0.06, 0.05),  # 6 cm feet 5 cm in from the corners
            box((x0, feet, z_back), (x1, 0.4, z_back + depth)),  # base
            box((x0, 0.4, z_back), (x1, 0.85, z_back + 0.2)),  # back
            box((x0, 0.4, z_back), (x0 + 0.18, 0.62, z_back + depth)),  # arms

@@ -26,7 +26,6 @@ Command line (from the repository root)::
 from __future__ import annotations
 
 import argparse
-import inspect
 import json
 import sys
 import time
@@ -37,22 +36,13 @@ from ibao_cl.bench import quality_suite as qs
 from ibao_cl.vbao import THICKNESS_FRACTION
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from tune import coordinate_search  # noqa: E402  (studies/ is not a package)
-
-SAMPLES = 16
-
+from tune import TUNE_SAMPLES, Objective, coordinate_search, score, signature_defaults  # noqa: E402  (studies/ is not a package)
 
 def vbao_thickness_fraction(depth, camera, normals, *, radius, samples, device=None, thickness_fraction,
                             **params):
     """``ibao_cl.vbao`` with its thickness given as a fraction of the radius."""
     return ibao_cl.vbao(depth, camera, normals=normals, radius=radius, samples=samples, device=device,
                         thickness=thickness_fraction * radius, **params)
-
-
-def library_defaults(function, names) -> dict:
-    """The defaults of ``function``'s keywords ``names``: every search starts from the library as it is."""
-    parameters = inspect.signature(function).parameters
-    return {name: parameters[name].default for name in names}
 
 
 #: Per method: what the suite runs, the grid, and the starting point (the library's defaults).
@@ -72,32 +62,10 @@ GRIDS = {
 def start_of(name: str) -> dict:
     """The library's defaults of the parameters searched for ``name`` (VBAO's thickness as a fraction of R)."""
     names = [k for k in GRIDS[name][1] if k != "thickness_fraction"]
-    start = library_defaults(getattr(ibao_cl, name), names)
+    start = signature_defaults(getattr(ibao_cl, name), names)
     if name == "vbao":
         start["thickness_fraction"] = THICKNESS_FRACTION
     return start
-
-
-class Objective:
-    """Mean tuning RMSE at 16 samples over both radii (each scene once), memoised."""
-
-    def __init__(self, method, cases, device=None):
-        self.method, self.cases, self.device, self.memo, self.log = method, cases, device, {}, []
-
-    def figures(self, params: dict) -> dict:
-        key = tuple(sorted(params.items()))
-        if key not in self.memo:
-            rows = qs.score(self.method, self.cases, samples=(SAMPLES,), device=self.device, params=params, name="m")
-            self.memo[key] = qs.scene_mean(rows)
-            self.log.append({"params": dict(params), "mean": self.memo[key]})
-        return self.memo[key]
-
-    def __call__(self, params: dict) -> float:
-        return self.figures(params)["rmse"]
-
-
-def per_view(method, params, cases, device=None) -> list[dict]:
-    return qs.score(method, cases, samples=(SAMPLES,), device=device, params=params, name="m")
 
 
 def view_line(rows, radius: float) -> str:
@@ -110,11 +78,12 @@ def study(name: str, tune_cases, eval_cases, *, device=None, log=print) -> dict:
     method, grid = GRIDS[name]
     start = start_of(name)
     started = time.perf_counter()
-    objective = Objective(method, tune_cases, device)
+    objective = Objective(method, tune_cases, device)  # both radii: the cases hold R = 0.5 and 1
     best, lines = coordinate_search(objective, start, grid)
     out = {"start": start, "best": best, "grid": grid, "lines": lines, "evaluations": objective.log}
     for label, params in (("default", start), ("tuned", best)):
-        tune_rows, eval_rows = per_view(method, params, tune_cases, device), per_view(method, params, eval_cases, device)
+        tune_rows, eval_rows = (score(method, params, cases, (TUNE_SAMPLES,), device)
+                                for cases in (tune_cases, eval_cases))
         out[label] = {"tune": qs.scene_mean(tune_rows), "eval": qs.scene_mean(eval_rows), "eval_rows": eval_rows,
                       "tune_rows": tune_rows}
         for radius in qs.RADII:

@@ -102,14 +102,17 @@ def ssao_fractional_bias(depth, camera, normals, *, radius, samples, device=None
 METHODS = {"ssao": ssao_fractional_bias, "ibao": "ibao"}
 
 
-def score(method: str, params: dict, cases, samples, runtime) -> list[dict]:
-    return qs.score(METHODS[method], cases, samples=samples, device=runtime, params=params, name=method)
+def score(method, params: dict, cases, samples, runtime) -> list[dict]:
+    """Rows of ``method`` (a key of :data:`METHODS`, else anything the suite runs: a registry name or a
+    callable) with ``params`` on ``cases``."""
+    label = method if isinstance(method, str) else method.__name__
+    return qs.score(METHODS.get(method, method), cases, samples=samples, device=runtime, params=params, name=label)
 
 
 class Objective:
-    """Mean RMSE over the tuning cases at one radius and 16 samples, memoised; logs every setting."""
+    """Mean RMSE over ``cases`` (the tuning cases) at 16 samples, memoised; logs every setting."""
 
-    def __init__(self, method: str, cases, runtime):
+    def __init__(self, method, cases, runtime):
         self.method, self.cases, self.runtime = method, cases, runtime
         self.memo: dict[tuple, dict] = {}
         self.log: list[dict] = []
