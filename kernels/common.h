@@ -63,6 +63,7 @@ typedef uint vuint;
 #define v_int(x) ((int)(x))
 #define v_as_int(x) as_int(x)
 #define v_as_uint(x) as_uint(x)
+#define v_as_float(x) as_float(x)
 #define GATHER(T, p, i, f) ((p)[i] f)
 #define LANEWISE(fn, x) fn(x)
 #else
@@ -73,6 +74,7 @@ typedef CAT(uint, LANES) vuint;
 #define v_int(x) CAT(convert_int, LANES)(x)
 #define v_as_int(x) CAT(as_int, LANES)(x)
 #define v_as_uint(x) CAT(as_uint, LANES)(x)
+#define v_as_float(x) CAT(as_float, LANES)(x)
 /* GATHER(T, p, i, f): element i of p, and its field f (e.g. .x, or nothing), per lane. */
 #if LANES == 4
 #define LANE_OFFSETS ((vint)(0, 1, 2, 3))
@@ -240,9 +242,10 @@ inline vfloat v_smoothstep01(vfloat x) {
     return t * t * (3.0f - 2.0f * t);
 }
 
-/* x^(whole + eighths / 8) for x in [0, 1], the methods' final contrast: x^whole times
- * x^(1/2), x^(1/4), x^(1/8) as the eighths' bits say -- products and square roots only, so
- * that the NumPy twins (twins.final_power) reproduce it bit for bit. */
+/* x^(whole + eighths / 8) for x in [0, 1], the final contrast of SSAO, HBAO and IBAO: x^whole
+ * times x^(1/2), x^(1/4), x^(1/8) as the eighths' bits say -- products and square roots only, so
+ * that the NumPy twins (twins.final_power) reproduce it bit for bit.  GTAO and VBAO take any
+ * real exponent and keep their own exp2(p log2 x) (gtao.cl, v_pow_unit: why there). */
 inline vfloat v_power_eighths(vfloat x, int whole, int eighths) {
     vfloat result = 1.0f;
     for (int e = 0; e < whole; ++e) result = result * x;

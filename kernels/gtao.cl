@@ -39,11 +39,10 @@
  *      horizon instead; at grazing views a neighbour on the plane one texel
  *      off the slice then reads as a tall occluder: planes came out 0.91.)
  *      Each sample fades toward the tangent plane with its distance,
- *        sin e' = w sin e,  w = sat((R - |delta'|) / (falloff R))
- *      (XeGTAO's falloff toward the low horizon), where delta' counts
- *      delta's component along v (1 + thin_occluders) times with GTAO_THIN
- *      (XeGTAO's thin-occluder compensation: samples far in front count as
- *      farther away).
+ *        sin e' = w sin e,  w = sat((R - |delta|) / (falloff R))
+ *      (XeGTAO's falloff toward the low horizon; its thin-occluder
+ *      compensation, which stretches delta along v, is left out: every
+ *      value above 0 scored worse, docs/TUNING.md "Kernel switches removed").
  *   5. GTAO: the horizon of each side is the highest elevation, clamped to
  *      [0, 1] (the tangent plane; the normal), at
  *        theta+ = max(gamma + acos(sin e+), 0),  theta- = min(gamma - acos(sin e-), 0),
@@ -89,12 +88,12 @@
  * 0xffffffff.  TRACE_STRIDE = 2 + NSLICES NSTEPS 2.
  *
  * Build-time constants: NSLICES, NSTEPS, TILE, VBAO (0: kernel `gtao`, 1:
- * kernel `vbao`), GTAO_THIN (0/1), plus the switches of common.h.
+ * kernel `vbao`), plus the switches of common.h.
  */
 #include "common.h"
 
-#if !defined(NSLICES) || !defined(NSTEPS) || !defined(TILE) || !defined(VBAO) || !defined(GTAO_THIN)
-#error "gtao.cl needs NSLICES, NSTEPS, TILE, VBAO and GTAO_THIN from the host (ibao_cl/gtao.py, vbao.py)"
+#if !defined(NSLICES) || !defined(NSTEPS) || !defined(TILE) || !defined(VBAO)
+#error "gtao.cl needs NSLICES, NSTEPS, TILE and VBAO from the host (ibao_cl/gtao.py, vbao.py)"
 #endif
 
 #define HALF_PI_F 1.57079632679489661923f
@@ -140,12 +139,11 @@ inline vfloat v_acos(vfloat x) {
     return v_select(x < 0.0f, PI_F - r, r);
 }
 
-/* ---- x^p for x in [0, 1], p >= 0: exp2(p log2 x) ------------------------------ */
-#if LANES == 1
-#define v_as_float(x) as_float(x)
-#else
-#define v_as_float(x) CAT(as_float, LANES)(x)
-#endif
+/* ---- x^p for x in [0, 1], p >= 0: exp2(p log2 x) ------------------------------
+ * Not common.h's v_power_eighths (SSAO, HBAO, IBAO): GTAO's and VBAO's
+ * exponents are any real p (their defaults 1.3 and 1.4 are not eighths), and
+ * for an exponent both can take the two round differently (by up to tens of
+ * ulps), so either one in place of the other would change a method's bits. */
 #define SQRT2_F 1.41421356237309504880f
 #define LN2_F 0.69314718055994530942f
 #define MIN_NORMAL_F 1.17549435e-38f
@@ -271,8 +269,9 @@ __kernel void AO_KERNEL(__global const float *depth,        /* linear view depth
                         const float radius,      /* R, world units */
                         const float falloff_mul, /* -1 / (falloff R) */
                         const float falloff_add, /* 1 / falloff */
-                        const float thin,        /* GTAO_THIN: k (2 + k), k = thin_occluders */
-                        const float thickness,   /* VBAO: the shell's thickness along v, world units */
+#if VBAO
+                        const float thickness,   /* the shell's thickness along v, world units */
+#endif
                         const float power        /* final exponent */
                         TRACE_ARG) {
     BEGIN_CAMERA_PIXEL();
@@ -370,13 +369,7 @@ __kernel void AO_KERNEL(__global const float *depth,        /* linear view depth
                                                        inv_whole);
                 bits = bits | sector_mask(v_min(x_front, x_back), v_max(x_front, x_back));
 #else
-#if GTAO_THIN
-                const vfloat along = ALONG_VIEW(delta);
-                const vfloat reach = v_sqrt(dist2 + thin * (along * along));
-#else
-                const vfloat reach = dist;
-#endif
-                const vfloat w = v_select(use, v_sat(reach * falloff_mul + falloff_add), (vfloat)0.0f);
+                const vfloat w = v_select(use, v_sat(dist * falloff_mul + falloff_add), (vfloat)0.0f);
                 /* Step 5: the horizon, each sample faded toward the tangent plane. */
                 if (side)
                     horizon_minus = v_max(horizon_minus, w * sin_e);

@@ -14,7 +14,8 @@ What is searched (every value a keyword of the library function; thickness as a 
 
 * SSAO (+ bilateral): ``intensity``, ``power``;
 * HBAO (+ bilateral): ``strength``, ``power``, ``falloff``, ``bias``;
-* GTAO (+ bilateral): ``power``, ``falloff``, ``thin_occluders``;
+* GTAO (+ bilateral): ``power``, ``falloff`` (the recorded run also searched XeGTAO's thin-occluder
+  term, since removed: docs/TUNING.md, "Kernel switches removed");
 * VBAO (+ bilateral): ``power``, ``falloff``, the thickness ``thickness / R``;
 * IBAO: ``strength``, ``power``, ``bias``.
 
@@ -50,8 +51,7 @@ GRIDS = {
     "ssao": ("ssao", {"intensity": (0.5, 0.625, 0.75, 0.875, 1.0, 1.25), "power": (2.0, 2.5, 2.875, 3.25, 3.75, 4.5)}),
     "hbao": ("hbao", {"strength": (0.7, 0.85, 1.0, 1.15), "power": (1.0, 1.25, 1.375, 1.5, 1.75, 2.0),
                       "falloff": (0.01, 0.02, 0.05, 0.1), "bias": (0.02, 0.05, 0.1)}),
-    "gtao": ("gtao", {"power": (1.0, 1.15, 1.3, 1.5, 1.75, 2.0), "falloff": (0.02, 0.05, 0.1, 0.2),
-                      "thin_occluders": (0.0, 0.1, 0.25, 0.5)}),
+    "gtao": ("gtao", {"power": (1.0, 1.15, 1.3, 1.5, 1.75, 2.0), "falloff": (0.02, 0.05, 0.1, 0.2)}),
     "vbao": (vbao_thickness_fraction, {"power": (1.0, 1.2, 1.4, 1.6, 1.8, 2.0), "falloff": (0.02, 0.05, 0.1, 0.2),
                                        "thickness_fraction": (0.1, 0.25, 0.5, 0.75, 1.0)}),
     "ibao": ("ibao", {"strength": (0.5, 0.6, 0.7, 0.8, 0.9), "power": (1.25, 1.5, 1.75, 2.0, 2.25, 2.5),

@@ -62,7 +62,7 @@ def check_against_twin(scene, kind, given_normals, params, enqueue, twin):
 GTAO_PARAMS = {
     "defaults": dict(radius=1.5, samples=16),
     "slices": dict(radius=0.8, samples=12, steps=2, power=1.7, falloff=0.3, tile=2),
-    "thin": dict(radius=1.2, samples=8, steps=1, thin_occluders=0.5, power=1.0, falloff=1.0, tile=8),
+    "one-step": dict(radius=1.2, samples=8, steps=1, power=1.0, falloff=1.0, tile=8),
 }
 
 
@@ -332,7 +332,6 @@ def test_samples_split_into_slices_and_steps():
     (dict(falloff=0.0), "falloff"),
     (dict(falloff=1.5), "falloff"),
     (dict(power=-1.0), "power"),
-    (dict(thin_occluders=-0.1), "thin_occluders"),
     (dict(tile=3), "tile"),
     (dict(tile=16), "tile"),
 ])

@@ -113,8 +113,8 @@ def popcount(x):
 
 
 def horizon(depth, camera, packed, slice_dirs, noise, *, slices, steps, tile, radius, falloff_mul, falloff_add,
-            thin, thickness, power, bitmask, record=None):
-    """Twin of ``gtao`` (``bitmask=False``; ``thin`` > 0 is the GTAO_THIN build) or ``vbao``: (H, W) float32.
+            power, bitmask, thickness=None, record=None):
+    """Twin of ``gtao`` (``bitmask=False``) or ``vbao`` (``bitmask=True``, with its ``thickness``): (H, W) float32.
 
     The float arguments are the kernel's, as ``GTAOParams.scalar_args()`` /
     ``VBAOParams.scalar_args()`` give them.
@@ -123,8 +123,9 @@ def horizon(depth, camera, packed, slice_dirs, noise, *, slices, steps, tile, ra
     depth = np.asarray(depth, F)
     h, w = depth.shape
     j, i, u, v = cam.pixel_grid()
-    radius, falloff_mul, falloff_add, thin, thickness = (F(x) for x in (radius, falloff_mul, falloff_add, thin,
-                                                                          thickness))
+    radius, falloff_mul, falloff_add = F(radius), F(falloff_mul), F(falloff_add)
+    if bitmask:
+        thickness = F(thickness)
     slice_dirs, noise = np.asarray(slice_dirs, F), np.asarray(noise, F)
     with np.errstate(all="ignore"):
         # Step 1.
@@ -217,12 +218,7 @@ def horizon(depth, camera, packed, slice_dirs, noise, *, slices, steps, tile, ra
                         x_back = (low_half + sgn * measure_to(sat(wgt * sin_b), gamma_s, cos_g, sin_gs)) * inv_whole
                         bits = bits | sector_mask(vmin(x_front, x_back), vmax(x_front, x_back))
                     else:
-                        if thin > 0:
-                            along = along_view(delta)
-                            reach = np.sqrt(dist2 + thin * (along * along))
-                        else:
-                            reach = dist
-                        wgt = np.where(use, sat(reach * falloff_mul + falloff_add), F(0))
+                        wgt = np.where(use, sat(dist * falloff_mul + falloff_add), F(0))
                         # Step 5.
                         horizons[side] = vmax(horizons[side], wgt * sin_e)
             if bitmask:
@@ -243,20 +239,20 @@ def gtao(depth, camera, packed, params, record=None):
     """Twin of the raw ``gtao`` kernel for ``ibao_cl.gtao.GTAOParams``."""
     from ibao_cl.gtao import noise_tile, slice_directions
 
-    radius, fmul, fadd, thin, thickness, power = params.scalar_args()
+    radius, fmul, fadd, power = params.scalar_args()
     return horizon(depth, camera, packed, slice_directions(params.slices), noise_tile(params.tile, params.slices),
                    slices=params.slices, steps=params.steps, tile=params.tile, radius=radius, falloff_mul=fmul,
-                   falloff_add=fadd, thin=thin, thickness=thickness, power=power, bitmask=False, record=record)
+                   falloff_add=fadd, power=power, bitmask=False, record=record)
 
 
 def vbao(depth, camera, packed, params, record=None):
     """Twin of the raw ``vbao`` kernel for ``ibao_cl.vbao.VBAOParams``."""
     from ibao_cl.gtao import noise_tile, slice_directions
 
-    radius, fmul, fadd, thin, thickness, power = params.scalar_args()
+    radius, fmul, fadd, thickness, power = params.scalar_args()
     return horizon(depth, camera, packed, slice_directions(params.slices), noise_tile(params.tile, params.slices),
                    slices=params.slices, steps=params.steps, tile=params.tile, radius=radius, falloff_mul=fmul,
-                   falloff_add=fadd, thin=thin, thickness=thickness, power=power, bitmask=True, record=record)
+                   falloff_add=fadd, power=power, bitmask=True, thickness=thickness, record=record)
 
 
 def expected_slot_trace(record, global_size):

@@ -31,13 +31,13 @@ GOLDEN = (np.sqrt(5.0) - 1.0) / 2.0
 #: tuning scenes (bench/quality_suite.py: nave, spheres, stairs, crease and
 #: three Sponza views at R = 0.5 and 1, 16 samples; see :func:`gtao`): the
 #: falloff range as a fraction of R (XeGTAO: 0.615; 0.05 is nearly the
-#: reference's hard cut at R), the final exponent (XeGTAO: 2.2) and XeGTAO's
-#: thin-occluder compensation (XeGTAO: 0; every value > 0 scored worse).  The
-#: falloff was re-tuned to 0.02 with the furnished living room among the tuning
-#: scenes (docs/TUNING.md, "Re-tuning with furnished rooms"; 0.05 before).
+#: reference's hard cut at R) and the final exponent (XeGTAO: 2.2).  XeGTAO's
+#: thin-occluder compensation is not offered: every value > 0 scored worse
+#: (docs/TUNING.md, "Kernel switches removed").  The falloff was re-tuned to
+#: 0.02 with the furnished living room among the tuning scenes (docs/TUNING.md,
+#: "Re-tuning with furnished rooms"; 0.05 before).
 FALLOFF = 0.02
 POWER = 1.3
-THIN_OCCLUDERS = 0.0
 #: Steps per side of a slice beyond which samples go to more slices instead:
 #: the horizon of a slice needs its steps (one slice of 8 steps beat 4 slices
 #: of 2 at 16 samples by 0.02 RMSE); the tile's slice turns and the filter
@@ -141,26 +141,20 @@ class GTAOParams:
     slices: int
     steps: int
     falloff: float
-    thin_occluders: float
     power: float
     tile: int
 
     @classmethod
-    def check(cls, *, radius=1.0, samples=16, steps=None, falloff=FALLOFF, thin_occluders=THIN_OCCLUDERS,
-              power=POWER, tile=4) -> GTAOParams:
+    def check(cls, *, radius=1.0, samples=16, steps=None, falloff=FALLOFF, power=POWER, tile=4) -> GTAOParams:
         """Checked parameters; the defaults are :func:`gtao`'s."""
-        common = _check_common(radius, samples, steps, falloff, power, tile)
-        return cls(thin_occluders=_checks.bounded("thin_occluders", thin_occluders, _checks.GAIN_RANGE), **common)
+        return cls(**_check_common(radius, samples, steps, falloff, power, tile))
 
     def defines(self) -> dict:
-        return {"NSLICES": self.slices, "NSTEPS": self.steps, "TILE": self.tile, "VBAO": 0,
-                "GTAO_THIN": int(self.thin_occluders > 0)}
+        return {"NSLICES": self.slices, "NSTEPS": self.steps, "TILE": self.tile, "VBAO": 0}
 
     def scalar_args(self) -> tuple:
-        """The kernel's float arguments after the camera: radius, falloff terms, thin, thickness, power."""
-        k = self.thin_occluders
-        return (np.float32(self.radius), *falloff_terms(self.radius, self.falloff), np.float32(k * (2.0 + k)),
-                np.float32(0.0), np.float32(self.power))
+        """The ``gtao`` kernel's float arguments after the camera: radius, falloff terms, power."""
+        return (np.float32(self.radius), *falloff_terms(self.radius, self.falloff), np.float32(self.power))
 
 
 def horizon_trace_stride(frame: DeviceFrame, params) -> int:
@@ -204,7 +198,6 @@ def gtao(
     samples: int = 16,
     steps: int | None = None,
     falloff: float = FALLOFF,
-    thin_occluders: float = THIN_OCCLUDERS,
     power: float = POWER,
     blur: bool = True,
     blur_radius: int = BLUR_RADIUS,
@@ -258,11 +251,6 @@ def gtao(
         by ``sat((R - distance) / (falloff R))`` (XeGTAO's falloff range;
         its default 0.615 scored 0.02 RMSE worse than 0.05 here; the default
         is 0.02).
-    thin_occluders : float
-        XeGTAO's thin-occluder compensation (>= 0, XeGTAO suggests up to
-        0.7): a sample's distance for the falloff counts its offset along the
-        view vector ``1 + thin_occluders`` times, so that samples far in front
-        of the pixel fade sooner.  0 (default) switches it off.
     power : float
         Exponent of the final value, ``A ** power`` (XeGTAO's final value
         power, 2.2 there; 1 leaves the estimate of A unchanged).  Sparse
@@ -297,7 +285,6 @@ def gtao(
     F. Strugar, XeGTAO, Intel Corporation, 2021, https://github.com/GameTechDev/XeGTAO.
     M. Abramowitz, I. Stegun, Handbook of Mathematical Functions, 4.4.45 (acos).
     """
-    sampling = GTAOParams.check(radius=radius, samples=samples, steps=steps, falloff=falloff,
-                                thin_occluders=thin_occluders, power=power, tile=tile)
+    sampling = GTAOParams.check(radius=radius, samples=samples, steps=steps, falloff=falloff, power=power, tile=tile)
     params = Filtered.check(sampling, blur=blur, blur_radius=blur_radius, depth_tolerance=depth_tolerance)
     return run(enqueue_gtao_method, params, depth, camera, normals, device=device, guard=guard, tag="gtao")

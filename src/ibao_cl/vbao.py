@@ -56,12 +56,12 @@ class VBAOParams:
         return cls(thickness=thickness, **common)
 
     def defines(self) -> dict:
-        return {"NSLICES": self.slices, "NSTEPS": self.steps, "TILE": self.tile, "VBAO": 1, "GTAO_THIN": 0}
+        return {"NSLICES": self.slices, "NSTEPS": self.steps, "TILE": self.tile, "VBAO": 1}
 
     def scalar_args(self) -> tuple:
-        """The kernel's float arguments after the camera: radius, falloff terms, thin, thickness, power."""
-        return (np.float32(self.radius), *falloff_terms(self.radius, self.falloff), np.float32(0.0),
-                np.float32(self.thickness), np.float32(self.power))
+        """The ``vbao`` kernel's float arguments after the camera: radius, falloff terms, thickness, power."""
+        return (np.float32(self.radius), *falloff_terms(self.radius, self.falloff), np.float32(self.thickness),
+                np.float32(self.power))
 
 
 def vbao_trace_stride(frame: DeviceFrame, params: VBAOParams) -> int:
