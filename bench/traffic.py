@@ -5,7 +5,8 @@ For each view (the package's nave, and Sponza's arcade from the quality suite wh
 (:func:`ibao_cl.profiler.method_traffic`), then of its sampling pass alone, its lines per request, and
 the sampling pass's DRAM bytes per pixel in the nearest and the farthest view-depth bin (8 log-spaced
 bins, as ``python -m ibao_cl profile`` reports them).  The methods run at their defaults, 16 samples,
-normals given; ``ibao (paper)`` is :data:`ibao_cl.ibao.PAPER_VARIANT`.
+normals given; ``ibao (8-byte surfels)`` is the defaults with ``surfel_format="float"``, ``ibao (paper)``
+:data:`ibao_cl.ibao.PAPER_VARIANT`.
 
 Command line (from the repository root)::
 
@@ -26,7 +27,8 @@ from ibao_cl.profiler import method_traffic, profile
 
 #: What is compared: (label, method, keywords).
 ROWS = (("ssao + bilateral", "ssao", {}), ("hbao + bilateral", "hbao", {}), ("gtao + bilateral", "gtao", {}),
-        ("vbao + bilateral", "vbao", {}), ("ibao", "ibao", {}), ("ibao (paper)", "ibao", PAPER_VARIANT))
+        ("vbao + bilateral", "vbao", {}), ("ibao", "ibao", {}), ("ibao (8-byte surfels)", "ibao", {"surfel_format": "float"}),
+        ("ibao (paper)", "ibao", PAPER_VARIANT))
 SAMPLES = 16
 
 

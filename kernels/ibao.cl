@@ -28,8 +28,19 @@
  * "Surface elements (surfels) are precomputed" (section V): the kernel
  * ibao_surfels writes, once per texel, its depth and the part of A_q that
  * belongs to the texel, a_q = (d_q / fx)(d_q / fy) / max(|n_q . view|, c)
- * (world area per pixel, tilted); ibao then reads one 8-byte texel per sample
- * and scales it by its own region share, A_q = (pi r^2 / NS) a_q.
+ * (world area per pixel, tilted); ibao then reads one texel per sample and
+ * scales it by its own region share, A_q = (pi r^2 / NS) a_q.
+ *
+ * The surfel texel (IBAO_SURFEL, by name):
+ *   IBAO_SURFEL_FLOAT: float2 (d_q, a_q), 8 bytes;
+ *   IBAO_SURFEL_PACKED: one 32-bit word, 4 bytes: the high 24 bits are d_q's
+ *     float bits rounded to 15 mantissa bits (relative error <= 2^-16), the
+ *     low 8 a code of the tilt t_q = a_q / ((d_q / fx)(d_q / fy)), the area
+ *     in pixel footprints at the texel's depth (1 / max(|n_q . view|, c) on
+ *     level 0): a float with 3 exponent bits (t in [2^-4, 2^4), clamped) and
+ *     5 mantissa bits, rounded (relative error <= 2^-6).  The samples decode
+ *     a_q = (d_q / fx)(d_q / fy) t_q; the mip chain's sums need no camera, for
+ *     fx fy cancels in them (see "The surfel mip chain").  Word 0: no surface.
  *
  * No emitter term: where Bunnell weighs a surfel by the clamped cosine of its
  * face, sat(-n_q . v^), the depth buffer is taken to bound solid matter and a
@@ -54,7 +65,10 @@
  * stands at its texel's centre, (x + 1/2) 2^m, at the texel's mean depth; its
  * area a' is per pixel like a level-0 texel's, so its share is r^2 / NS as ever.
  * All levels live in one buffer, level m at mip_layout[2 m] with row pitch
- * mip_layout[2 m + 1] texels (level 0: the surfels, the frame's pitch).
+ * mip_layout[2 m + 1] texels (level 0: the surfels, the frame's pitch).  With
+ * packed surfels the sums run over u_c = a_c fx fy = unit_footprint(d_c) t_c
+ * (d_c^2 t_c; t_c orthographic), which scale d' not at all and a' by fx fy:
+ * the parent's tilt is t' = (sum(u_c) / 4) / unit_footprint(d').
  *
  * IBAO_LOCAL_TILE (GPUs): the region of every pixel of a work-group lies
  * within an apron of ceil(max_radius_px) + 1 texels around the group -- the
@@ -81,7 +95,7 @@
  * so that the NumPy twin reproduces it bit for bit.
  *
  * Build-time constants, every one from the host (ibao_cl/ibao.py; a missing one
- * is an error): NS samples, IBAO_FORM, IBAO_INTERLEAVED, IBAO_MIP_LEVELS (0: off,
+ * is an error): NS samples, IBAO_FORM, IBAO_SURFEL, IBAO_INTERLEAVED, IBAO_MIP_LEVELS (0: off,
  * the paper's hard cap), IBAO_LOCAL_TILE (0: off) with GROUP_W, GROUP_H, the
  * switches of common.h.
  * With IBAO_TRACE (common.h, "global loads and fetch tracing"), slot 0 is the
@@ -105,12 +119,18 @@
 /* The form factors IBAO_FORM names. */
 #define IBAO_FORM_BUNNELL 0
 #define IBAO_FORM_DISK 1
-#if !defined(NS) || !defined(IBAO_FORM) || !defined(IBAO_INTERLEAVED) || !defined(IBAO_MIP_LEVELS) || \
-    !defined(IBAO_LOCAL_TILE)
-#error "ibao.cl needs NS, IBAO_FORM, IBAO_INTERLEAVED, IBAO_MIP_LEVELS and IBAO_LOCAL_TILE from the host (ibao_cl/ibao.py)"
+/* The surfel texels IBAO_SURFEL names. */
+#define IBAO_SURFEL_FLOAT 0
+#define IBAO_SURFEL_PACKED 1
+#if !defined(NS) || !defined(IBAO_FORM) || !defined(IBAO_SURFEL) || !defined(IBAO_INTERLEAVED) || \
+    !defined(IBAO_MIP_LEVELS) || !defined(IBAO_LOCAL_TILE)
+#error "ibao.cl needs NS, IBAO_FORM, IBAO_SURFEL, IBAO_INTERLEAVED, IBAO_MIP_LEVELS and IBAO_LOCAL_TILE from the host (ibao_cl/ibao.py)"
 #endif
 #if IBAO_FORM != IBAO_FORM_BUNNELL && IBAO_FORM != IBAO_FORM_DISK
 #error "IBAO_FORM must be IBAO_FORM_BUNNELL or IBAO_FORM_DISK"
+#endif
+#if IBAO_SURFEL != IBAO_SURFEL_FLOAT && IBAO_SURFEL != IBAO_SURFEL_PACKED
+#error "IBAO_SURFEL must be IBAO_SURFEL_FLOAT or IBAO_SURFEL_PACKED"
 #endif
 #if IBAO_MIP_LEVELS > MAX_MIP_LEVELS
 #error "IBAO_MIP_LEVELS exceeds the levels a trace can name (MAX_MIP_LEVELS, common.h)"
@@ -137,8 +157,67 @@
  * nearly the reference's hard cut at R, without popping. */
 #define FADE_WIDTH 0.05f
 
+#if IBAO_SURFEL == IBAO_SURFEL_FLOAT
 /* A surfel texel: (depth, world area per pixel); depth 0 marks no surface. */
 typedef float2 surfel;
+#else
+/* A packed surfel texel (see IBAO_SURFEL above): depth bits, tilt code. */
+typedef uint surfel;
+/* The depth keeps the high 24 bits of its float, rounded at bit 8 (a carry into the exponent is the
+ * correct rounding); the tilt t in [2^-4, 2^4) keeps its float's exponent and top 5 mantissa bits,
+ * rounded at bit 18: (bits >> 18) - TILT_CODE_BIAS is 0..255 over that range. */
+#define SURFEL_DEPTH_MASK 0xffffff00u
+#define SURFEL_DEPTH_ROUND 0x80u
+#define TILT_CODE_MASK 0xffu
+#define TILT_SHIFT 18
+#define TILT_ROUND (1u << (TILT_SHIFT - 1))
+#define TILT_CODE_BIAS ((127 - 4) << 5) /* the code of 2^-4: exponent 127 - 4, mantissa 0 */
+
+/* A pixel footprint over fx fy at depth d, the unit of the tilt: d^2 (pinhole), 1 (orthographic); 0 where
+ * d = 0 (no surface: an empty texel's area is 0, as the mip chain's sums need). */
+inline vfloat unit_footprint(const vfloat d) {
+#if IBAO_ORTHO
+    return v_select(d > 0.0f, (vfloat)1.0f, (vfloat)0.0f);
+#else
+    return d * d;
+#endif
+}
+
+inline vfloat packed_depth(const vuint w) { return v_as_float(w & SURFEL_DEPTH_MASK); }
+inline vfloat packed_tilt(const vuint w) { return v_as_float(((w & TILT_CODE_MASK) + TILT_CODE_BIAS) << TILT_SHIFT); }
+
+/* The high 24 bits of a packed word: depth d (> 0), rounded. */
+inline vuint packed_depth_bits(const vfloat d) { return (v_as_uint(d) + SURFEL_DEPTH_ROUND) & SURFEL_DEPTH_MASK; }
+
+/* The word of depth d (> 0) and tilt t (> 0) where `surf`, else 0. */
+inline vuint pack_surfel(const vint surf, const vfloat d, const vfloat t) {
+    const vuint depth_bits = packed_depth_bits(d);
+    const vint code = v_as_int((v_as_uint(t) + TILT_ROUND) >> TILT_SHIFT) - TILT_CODE_BIAS;
+    const vuint clamped = v_as_uint(v_min(v_max(code, (vint)0), (vint)TILT_CODE_MASK));
+    return v_select(surf, depth_bits | clamped, (vuint)0u);
+}
+#endif
+
+/* LOAD_SURFEL_IF(mask, buf, p, i, col, row, d, u): surfel i of p (texel (col, row) of buffer buf)
+ * where mask holds, else 0: its depth d and its area u in units of SURFEL_AREA_UNIT (float texels:
+ * world area per pixel, unit 1; packed: unit_footprint(d) t, unit 1 / (fx fy)).
+ * LOAD_SURFEL_DEPTH_IF: its depth alone. */
+#if IBAO_SURFEL == IBAO_SURFEL_FLOAT
+#define LOAD_SURFEL_IF(mask, buf, p, i, col, row, d, u) LOAD_PAIR_IF(mask, buf, p, i, col, row, d, u)
+#define LOAD_SURFEL_DEPTH_IF(mask, buf, p, i, col, row) LOAD_FIELD_IF(vfloat, mask, buf, p, i, .x, col, row)
+#define SURFEL_AREA_UNIT(cam) 1.0f
+#define SURFEL_FIELDS(s, d, u) ((d) = (s).x, (u) = (s).y)
+#else
+#define LOAD_SURFEL_IF(mask, buf, p, i, col, row, d, u)                 \
+    do {                                                                \
+        const vuint word_ = LOAD_U_IF(mask, buf, p, i, col, row);       \
+        d = packed_depth(word_);                                        \
+        u = unit_footprint(d) * packed_tilt(word_);                     \
+    } while (0)
+#define LOAD_SURFEL_DEPTH_IF(mask, buf, p, i, col, row) packed_depth(LOAD_U_IF(mask, buf, p, i, col, row))
+#define SURFEL_AREA_UNIT(cam) ((cam).inv_fx * (cam).inv_fy)
+#define SURFEL_FIELDS(s, d, u) ((d) = packed_depth(s), (u) = unit_footprint(d) * packed_tilt(s))
+#endif
 
 __kernel void ibao_surfels(__global const float *depth,   /* linear view depth, `pitch` per row */
                            __global const uint *normals,  /* octahedral view-space normals */
@@ -150,8 +229,13 @@ __kernel void ibao_surfels(__global const float *depth,   /* linear view depth, 
     LOAD_PIXEL_DEPTH(depth);
     LOAD_PIXEL_NORMAL(n, normals);
     const vec3 q = pixel_point(cam, l, d);
+#if IBAO_SURFEL == IBAO_SURFEL_FLOAT
     const vfloat area = pixel_footprint(cam, d) / v_max(view_cosine(n, q), (vfloat)MIN_VIEW_COSINE);
     STORE_PAIRS(surfels, l, v_select(surf, d, (vfloat)0.0f), v_select(surf, area, (vfloat)0.0f));
+#else
+    const vfloat tilt = 1.0f / v_max(view_cosine(n, q), (vfloat)MIN_VIEW_COSINE);
+    STORE_AT(vuint, surfels, l.store, pack_surfel(surf, d, tilt));
+#endif
 }
 
 /* One level of the surfel mip chain: level m + 1 (width x height texels at dst_base, `pitch` per
@@ -170,7 +254,7 @@ __kernel void ibao_surfel_mip(__global surfel *chain, const int src_base, const 
         const vint inside = (cx < src_width) & ALL_LANES(live && cy < src_height);
         const vint at = v_select(inside, cy * src_pitch + cx, (vint)0);
         vfloat d_c, a_c;
-        LOAD_PAIR_IF(inside, BUF_MIP(src_level), src, at, cx, cy, d_c, a_c);
+        LOAD_SURFEL_IF(inside, BUF_MIP(src_level), src, at, cx, cy, d_c, a_c);
         TRACE_FETCH_AT(c, inside, BUF_MIP(src_level), cx, cy);
         const vfloat a_used = v_select(inside, a_c, (vfloat)0.0f);
         area_sum = area_sum + a_used;
@@ -179,8 +263,16 @@ __kernel void ibao_surfel_mip(__global surfel *chain, const int src_base, const 
     const vint surf = area_sum > 0.0f;
     const vfloat d = depth_sum / v_select(surf, area_sum, (vfloat)1.0f);
     /* Traced builds launch over the frame's grid (the trace's geometry): work-items beyond the level store nothing. */
-    if (live)
+    if (live) {
+#if IBAO_SURFEL == IBAO_SURFEL_FLOAT
         STORE_PAIRS(chain + dst_base, l, v_select(surf, d, (vfloat)0.0f), area_sum * 0.25f);
+#else
+        /* The tilt relative to the depth as stored: the decoded area is then sum(u_c) / 4. */
+        const vfloat stored_d = v_as_float(packed_depth_bits(d));
+        const vfloat tilt = area_sum * 0.25f / v_select(surf, unit_footprint(stored_d), (vfloat)1.0f);
+        STORE_AT(vuint, chain + dst_base, l.store, pack_surfel(surf, d, tilt));
+#endif
+    }
 }
 
 __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, area per pixel), `pitch` per row */
@@ -199,7 +291,7 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
                    TRACE_ARG) {
     BEGIN_CAMERA_PIXEL();
 
-    const vfloat d_raw = LOAD_FIELD_IF(vfloat, live, BUF_DEPTH, surfels, l.index, .x, l.j, l.i);
+    const vfloat d_raw = LOAD_SURFEL_DEPTH_IF(live, BUF_DEPTH, surfels, l.index, l.j, l.i);
     TRACE_FETCH_AT(0, live, BUF_DEPTH, l.j, l.i);
     const vint surf = d_raw > 0.0f;
     const vfloat d = v_select(surf, d_raw, (vfloat)1.0f); /* finite arithmetic on empty lanes */
@@ -237,7 +329,8 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
 #else
     const vfloat r_px = v_min(radius * pixels_per_unit(cam, d), (vfloat)max_radius_px);
 #endif
-    const vfloat share = r_px * r_px / (float)NS;
+    /* The region's share per sample, in the surfels' area unit (1 for float texels: the same bits). */
+    const vfloat share = r_px * r_px / (float)NS * SURFEL_AREA_UNIT(cam);
     /* Receiver and fade terms with their constants folded in:
      *   sat(g (n_p . v^ - bias)) = sat((g n_p) . v / |v| - g bias),
      *   sat((R - |v|) / w)       = sat(R / w - |v| / w),   w = FADE_WIDTH R. */
@@ -299,17 +392,17 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
         vfloat d_q, a_q;
         if (level == 0) {
             const surfel s_q = tile[inside ? (qy - tile_y0) * TILE_W + (qx - tile_x0) : 0];
-            d_q = s_q.x;
-            a_q = s_q.y;
+            SURFEL_FIELDS(s_q, d_q, a_q);
         } else {
-            LOAD_PAIR_IF(inside, BUF_MIP(level), surfels, level_base + ly * level_pitch + lx, lx, ly, d_q, a_q);
+            LOAD_SURFEL_IF(inside, BUF_MIP(level), surfels, level_base + ly * level_pitch + lx, lx, ly, d_q, a_q);
             TRACE_FETCH_AT(2 + TILE_LOADS + k, inside, BUF_MIP(level), lx, ly);
         }
 #elif IBAO_LOCAL_TILE
         /* |q - p| <= max_radius_px + 1 < apron: inside lanes read inside the tile. */
         const int q_tile = inside ? (qy - tile_y0) * TILE_W + (qx - tile_x0) : 0;
         const surfel s_q = tile[q_tile];
-        const vfloat d_q = s_q.x, a_q = s_q.y;
+        vfloat d_q, a_q;
+        SURFEL_FIELDS(s_q, d_q, a_q);
 #else
 #if IBAO_MIP_LEVELS
         const vint q_index = v_select(inside, level_base + ly * level_pitch + lx, l.index);
@@ -317,7 +410,7 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
         const vint q_index = v_select(inside, qy * pitch + qx, l.index);
 #endif
         vfloat d_q, a_q;
-        LOAD_PAIR_IF(inside, BUF_MIP(level), surfels, q_index, lx, ly, d_q, a_q);
+        LOAD_SURFEL_IF(inside, BUF_MIP(level), surfels, q_index, lx, ly, d_q, a_q);
         TRACE_FETCH_AT(2 + k, inside, BUF_MIP(level), lx, ly);
 #endif
         const vint use = inside & (d_q > 0.0f);

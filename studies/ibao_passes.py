@@ -21,7 +21,8 @@ from ibao_cl.gbuffer import render_gbuffer
 
 VARIANTS = (
     ("SSAO + bilateral", "ssao", {}),
-    ("IBAO, defaults (cap 4, 7 levels)", "ibao", {}),
+    ("IBAO, defaults (cap 4, 7 levels, packed surfels)", "ibao", {}),
+    ("IBAO, defaults with 8-byte surfels", "ibao", {"surfel_format": "float"}),
     ("IBAO, no chain, cap 128 (the defaults before)", "ibao", {"max_radius_px": 128.0, "mip_levels": 0}),
     ("IBAO, no chain, cap 512 (the chain's region)", "ibao", {"max_radius_px": 512.0, "mip_levels": 0}),
     ("IBAO, 1 level, cap 256 (regions to 512 px)", "ibao", {"max_radius_px": 256.0, "mip_levels": 1}),

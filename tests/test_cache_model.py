@@ -379,7 +379,7 @@ def test_engines_agree_on_report_sums(engine, monkeypatch, preset):
         arr = issue.check_trace(trace, geo)
         monkeypatch.setattr(compiled, "ENGINE", "numpy")
         kernel = ibao_cl.methods.KERNELS.get(name.split(",")[0])  # a real run: its kernel's texels (IBAO's mip levels)
-        texel_bytes = kernel.texel_bytes if kernel is not None else (4, 4, 4)
+        texel_bytes = kernel.texels(kernel.check({})) if kernel is not None else (4, 4, 4)
         rp = issue.replay_checked(arr, geo, p, labels, n_labels, texel_bytes)
         want_lines = report._unique_lines_per_group(rp, geo.groups)
         want_sums = report._label_sums(rp, n_labels, geo.groups)

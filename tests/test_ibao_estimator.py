@@ -231,12 +231,18 @@ def test_planes_and_convex_edges_stay_open(variant, camera, scene):
 CREASE_CAMERA = Camera.from_fov(128, 96, 60.0)  # H - 1 and W - 1 are 3 mod 4: the tile maps onto itself
 
 
+#: How far from point-symmetric the AO may be: float rounding of mirrored depths; packed surfels also round
+#: mirrored depths that differ by an ulp to neighbouring 15-bit depths and tilt codes (2^-16, 2^-6 apart).
+SYMMETRY_TOLERANCE = {"float": 1e-4, "packed": 5e-4}
+
+
 @pytest.mark.parametrize("variant", VARIANTS)
-def test_bisected_crease_is_point_symmetric(variant):
+@pytest.mark.parametrize("surfel_format", SYMMETRY_TOLERANCE)
+def test_bisected_crease_is_point_symmetric(variant, surfel_format):
     """The view and every pattern are symmetric under p -> -p, the tile under (a, b) -> (3 - a, 3 - b)."""
     hit = analytic.bisected_crease(CREASE_CAMERA)
-    ao = _ibao(hit, CREASE_CAMERA, **VARIANTS[variant])
-    assert np.abs(ao - ao[::-1, ::-1]).max() <= 1e-4
+    ao = _ibao(hit, CREASE_CAMERA, surfel_format=surfel_format, **VARIANTS[variant])
+    assert np.abs(ao - ao[::-1, ::-1]).max() <= SYMMETRY_TOLERANCE[surfel_format]
 
 
 def test_tile_and_patterns():

@@ -103,24 +103,41 @@ def test_prepass_traces(scene):
     assert np.array_equal(run.output, twins.reconstruct_normals(depth, CAMERA))
     record = []
     surfel_depth, surfel_area = twins.ibao_surfels(depth, CAMERA, packed, record=record)
-    run = trace_kernel("ibao-surfels", depth, CAMERA, normals=normals)
+    run = trace_kernel("ibao-surfels", depth, CAMERA, normals=normals, surfel_format="float")
     _check(run, record, CAMERA)
     assert np.array_equal(run.output["depth"], surfel_depth) and np.array_equal(run.output["area"], surfel_area)
 
 
 @pytest.mark.parametrize("scene", SCENES)
-def test_mip_pass_trace(scene):
-    """ibao-mip: each level-1 texel reads its four children of level 0 (fewer on the odd last row and
-    column); its output is level 1, the twin's bits."""
+def test_packed_surfel_prepass_is_the_twins_words(scene):
+    """Packed surfels: the same fetches, and words whose decoded depth and area are the twin's bits (the
+    decoding is one-to-one on surfaces, and both are 0 elsewhere)."""
     depth, normals, packed = _inputs(scene, CAMERA)
-    run = trace_kernel("ibao-mip", depth, CAMERA, normals=normals, mip_levels=1)
     record = []
-    chain = twins.ibao_surfel_mip(*twins.ibao_surfels(depth, CAMERA, packed), 1, record=record)
+    want = twins.ibao_surfels(depth, CAMERA, packed, record=record, surfel_format="packed")
+    run = trace_kernel("ibao-surfels", depth, CAMERA, normals=normals, surfel_format="packed")
+    _check(run, record, CAMERA)
+    assert run.output.dtype == np.uint32
+    for got, expected in zip(twins.unpack_surfels(run.output), want):
+        assert np.array_equal(got, expected)
+
+
+@pytest.mark.parametrize("scene", SCENES)
+@pytest.mark.parametrize("surfel_format", ["float", "packed"])
+def test_mip_pass_trace(scene, surfel_format):
+    """ibao-mip: each level-1 texel reads its four children of level 0 (fewer on the odd last row and
+    column); its output is level 1, the twin's bits (packed: its words decoded)."""
+    depth, normals, packed = _inputs(scene, CAMERA)
+    run = trace_kernel("ibao-mip", depth, CAMERA, normals=normals, mip_levels=1, surfel_format=surfel_format)
+    record = []
+    level_0 = twins.ibao_surfels(depth, CAMERA, packed, surfel_format=surfel_format)
+    chain = twins.ibao_surfel_mip(*level_0, 1, record=record, surfel_format=surfel_format)
     _check(run, record, CAMERA)
     h, w = chain[1][0].shape
     assert (h, w) == (-(-CAMERA.height // 2), -(-CAMERA.width // 2))
-    assert np.array_equal(run.output["depth"][:h, :w], chain[1][0])
-    assert np.array_equal(run.output["area"][:h, :w], chain[1][1])
+    got = (run.output["depth"], run.output["area"]) if surfel_format == "float" else twins.unpack_surfels(run.output)
+    assert np.array_equal(got[0][:h, :w], chain[1][0])
+    assert np.array_equal(got[1][:h, :w], chain[1][1])
 
 
 def test_mip_pass_needs_a_chain():
@@ -217,16 +234,18 @@ class _FakeGPUFrame:
         return (1280, 720), (16, 8)
 
 
-@pytest.mark.parametrize("max_radius_px,samples,expected", [  # (without the mip chain)
-    (4.0, 16, 5),      # 26 x 18 texels for 128 pixels x 16 samples: fewer reads, 3.7 KiB
-    (4.0, 1, 0),       # more tile texels than sample fetches
-    (32.0, 64, 0),     # 82 x 74 texels of 8 bytes: beyond 75 % of 48 KiB
-    (24.0, 64, 25),    # 66 x 58 x 8 bytes = 29.9 KiB, 0.47 reads per sample fetch
+@pytest.mark.parametrize("max_radius_px,samples,surfel_format,expected", [  # (without the mip chain)
+    (4.0, 16, "float", 5),      # 26 x 18 texels for 128 pixels x 16 samples: fewer reads, 3.7 KiB
+    (4.0, 1, "float", 0),       # more tile texels than sample fetches
+    (32.0, 64, "float", 0),     # 82 x 74 texels of 8 bytes: beyond 75 % of 48 KiB
+    (24.0, 64, "float", 25),    # 66 x 58 x 8 bytes = 29.9 KiB, 0.47 reads per sample fetch
+    (32.0, 64, "packed", 33),   # 82 x 74 x 4 bytes = 23.7 KiB: fits, 0.74 reads per sample fetch
+    (48.0, 64, "packed", 0),    # 114 x 106 x 4 bytes = 47.2 KiB: beyond 75 % of 48 KiB
 ])
-def test_gpus_take_the_local_tile_where_it_fits_and_saves_reads(max_radius_px, samples, expected):
+def test_gpus_take_the_local_tile_where_it_fits_and_saves_reads(max_radius_px, samples, surfel_format, expected):
     from ibao_cl.ibao import tile_apron
 
-    params = IBAOParams.check(max_radius_px=max_radius_px, samples=samples, mip_levels=0)
+    params = IBAOParams.check(max_radius_px=max_radius_px, samples=samples, mip_levels=0, surfel_format=surfel_format)
     assert tile_apron(_FakeGPUFrame(), params) == expected
 
 
@@ -235,8 +254,10 @@ def test_a_forced_local_tile_too_large_for_local_memory_is_a_resource_error():
     from ibao_cl.errors import ResourceError
     from ibao_cl.ibao import tile_apron
 
-    # apron 65: (16 + 130) x (8 + 130) texels of 8 bytes = 161,184 bytes against 49,152
+    # apron 65: (16 + 130) x (8 + 130) texels of 8 bytes = 161,184 bytes against 49,152 (of 4: 80,592)
     with pytest.raises(ResourceError, match=r"146x138 texels of 8 bytes \(161184 bytes\).*49152 bytes"):
+        tile_apron(_FakeGPUFrame(), IBAOParams.check(max_radius_px=64.0, surfel_format="float"), tile=True)
+    with pytest.raises(ResourceError, match=r"146x138 texels of 4 bytes \(80592 bytes\).*49152 bytes"):
         tile_apron(_FakeGPUFrame(), IBAOParams.check(max_radius_px=64.0), tile=True)
     assert tile_apron(_FakeGPUFrame(), IBAOParams.check(max_radius_px=16.0), tile=True) == 17
 
@@ -291,6 +312,11 @@ RECORDED = [
     pytest.param("ibao", dict(samples=10, radius=1.2, max_radius_px=9.0, mip_levels=0), id="ibao-no-chain"),
     pytest.param("ibao", dict(samples=10, radius=1.2, max_radius_px=2.0, mip_levels=4), id="ibao-mip"),
     pytest.param("ibao-mip", dict(mip_levels=2), id="ibao-mip-pass"),
+    pytest.param("ibao", dict(samples=10, radius=1.2, max_radius_px=2.0, mip_levels=4, surfel_format="packed"),
+                 id="ibao-packed"),
+    pytest.param("ibao-mip", dict(mip_levels=2, surfel_format="packed"), id="ibao-mip-pass-packed"),
+    pytest.param("ibao-tiled", dict(samples=10, radius=1.2, max_radius_px=5.0, surfel_format="packed"),
+                 id="ibao-tiled-packed"),
     pytest.param("ibao-tiled", dict(samples=10, radius=1.2, max_radius_px=5.0), id="ibao-tiled"),
     pytest.param("ibao-tiled", dict(samples=10, radius=1.2, max_radius_px=5.0, mip_levels=0), id="ibao-tiled-no-chain"),
     pytest.param("ibao-deinterleave-rows", {}, id="ibao-deinterleave-rows"),

@@ -187,18 +187,39 @@ def test_ibao_matches_twin(scene, kind, given, samples, radius, max_px, mip_leve
 
 
 @pytest.mark.parametrize("scene,kind,given", CASES)
-@pytest.mark.parametrize("max_px,mip_levels,interleaved", [(2.0, 3, True), (1.0, 7, False), (4.0, 7, True)])
-def test_ibao_with_the_mip_chain_matches_twin(scene, kind, given, max_px, mip_levels, interleaved):
+@pytest.mark.parametrize("max_px,mip_levels,interleaved,surfel_format", [
+    (2.0, 3, True, "float"), (1.0, 7, False, "float"), (4.0, 7, True, "float"),
+    (2.0, 3, True, "packed"), (6.0, 0, False, "packed"), (4.0, 7, True, "packed"),
+])
+def test_ibao_with_the_mip_chain_matches_twin(scene, kind, given, max_px, mip_levels, interleaved, surfel_format):
     camera = _camera(kind)
     depth, normals = _inputs(scene, camera, given)
     frame, packed = frame_and_normals(depth, camera, normals)
     params = IBAOParams.check(radius=1.3, samples=12, max_radius_px=max_px, mip_levels=mip_levels,
-                              pattern="interleaved" if interleaved else "fixed")
+                              pattern="interleaved" if interleaved else "fixed", surfel_format=surfel_format)
     kernel = run_pass(frame, enqueue_ibao, params)
     twin = twins.ibao(depth, camera, packed, disk_pattern(12), radius=1.3, max_radius_px=max_px, bias=params.bias,
                       strength=params.strength, interleaved=interleaved,
-                      mip_levels=mip_levels)
+                      mip_levels=mip_levels, surfel_format=surfel_format)
     _assert_close(kernel, twin)
+
+
+def test_packed_surfels_bound_their_errors():
+    """The packed word's closed forms: depth within 2^-16 of the float's (15 mantissa bits, rounded) over the
+    whole depth range, the tilt within 2^-6 of the value (5 mantissa bits) over [2^-4, 2^4) and clamped to
+    its ends outside, word 0 without a surface; the decoded area is d^2 t (orthographic: t)."""
+    rng = np.random.default_rng(11)
+    d = np.float32(10.0) ** rng.uniform(-4, 6, 20000).astype(np.float32)
+    t = np.float32(2.0) ** rng.uniform(-4, 3.99, d.size).astype(np.float32)
+    depth, area = twins.unpack_surfels(twins.pack_surfels(np.ones(d.size, bool), d, t))
+    assert np.all(np.abs(depth / d - 1) <= 2.0 ** -16)
+    tilt = area.astype(np.float64) / depth.astype(np.float64) ** 2
+    assert np.all(np.abs(tilt / t - 1) <= 2.0 ** -6 + 1e-6)
+    edges = twins.unpack_surfels(twins.pack_surfels(np.ones(2, bool), np.ones(2, np.float32),
+                                                    np.array([1e-3, 1e3], np.float32)), ortho=True)[1]
+    assert edges[0] == 2.0 ** -4 and edges[1] == 2.0 ** 3 * (1 + 31 / 32)
+    none = twins.pack_surfels(np.zeros(1, bool), np.float32([2.0]), np.float32([1.0]))
+    assert none[0] == 0 and twins.unpack_surfels(none, ortho=True)[1][0] == 0.0
 
 
 def test_surfel_mip_chain_keeps_area_and_plane_depth():

@@ -335,10 +335,36 @@ def bilateral(ao, depth, spatial, *, radius, depth_tolerance, packed=None, norma
 # ---- ibao.cl --------------------------------------------------------------------------
 
 MIN_VIEW_COSINE, FADE_WIDTH = F(0.2), F(0.05)
+U32 = np.uint32
+#: The packed surfel word (IBAO_SURFEL_PACKED): depth bits rounded at bit 8, then the tilt's code.
+SURFEL_DEPTH_MASK, SURFEL_DEPTH_ROUND, TILT_SHIFT, TILT_CODE_BIAS = U32(0xFFFFFF00), U32(0x80), 18, (127 - 4) << 5
 
 
-def ibao_surfels(depth, camera: Camera, packed, record=None):
-    """Twin of ``ibao_surfels``: per texel (depth or 0, world area per pixel or 0)."""
+def unit_footprint(d, ortho=False):
+    """A pixel's footprint over fx fy at depth d: d^2 (pinhole), 1 (orthographic); 0 where d = 0."""
+    return np.where(d > 0, F(1), F(0)) if ortho else d * d
+
+
+def pack_surfels(surf, d, t):
+    """Packed surfel words of depth ``d`` and tilt ``t`` where ``surf`` (else 0): ``pack_surfel``."""
+    with np.errstate(all="ignore"):
+        depth_bits = (np.asarray(d, F).view(U32) + SURFEL_DEPTH_ROUND) & SURFEL_DEPTH_MASK
+        code = ((np.asarray(t, F).view(U32) + U32(1 << (TILT_SHIFT - 1))) >> U32(TILT_SHIFT)).astype(np.int64)
+        code = np.clip(code - TILT_CODE_BIAS, 0, 255).astype(U32)
+    return np.where(surf, depth_bits | code, U32(0)).astype(U32)
+
+
+def unpack_surfels(words, ortho=False):
+    """(depth, area in units of 1 / (fx fy)) of packed surfel words, as the kernels decode them."""
+    words = np.asarray(words, U32)
+    d = (words & SURFEL_DEPTH_MASK).view(F)
+    tilt = (((words & U32(0xFF)) + U32(TILT_CODE_BIAS)) << U32(TILT_SHIFT)).view(F)
+    return d, unit_footprint(d, ortho) * tilt
+
+
+def ibao_surfels(depth, camera: Camera, packed, record=None, surfel_format="float"):
+    """Twin of ``ibao_surfels``: per texel (depth or 0, world area per pixel or 0); with packed surfels the
+    decoded word's (depth, area in units of 1 / (fx fy)) -- :func:`unpack_surfels` of the words stored."""
     cam = Cam(camera)
     depth = np.asarray(depth, F)
     j, i, u, v = cam.pixel_grid()
@@ -349,16 +375,21 @@ def ibao_surfels(depth, camera: Camera, packed, record=None):
         d = np.where(surf, depth, F(1))
         n = oct_decode(packed)
         q = cam.unproject(u, v, d)
+        if surfel_format == "packed":
+            tilt = F(1) / vmax(cam.view_cosine(n, q), MIN_VIEW_COSINE)
+            return unpack_surfels(pack_surfels(surf, d, tilt), cam.ortho)
         area = cam.pixel_footprint(d) / vmax(cam.view_cosine(n, q), MIN_VIEW_COSINE)
         return np.where(surf, d, F(0)), np.where(surf, area, F(0))
 
 
-def ibao_surfel_mip(surfel_depth, surfel_area, levels, record=None):
+def ibao_surfel_mip(surfel_depth, surfel_area, levels, record=None, surfel_format="float", ortho=False):
     """Twin of the ``ibao_surfel_mip`` passes: levels 0..``levels`` as (depth, area) pairs of arrays.
 
     Texel (j, i) of level m + 1: its children (2j + c % 2, 2i + c // 2), c = 0..3 in that order, weigh
     their areas (0 outside level m); depth = sum(a d) / sum(a) (0 where the sum is 0), area = sum(a) / 4.
     ``record`` receives each pass's fetches (buffer 3 + m - 1 for level m >= 1; level 0 as depth).
+    Packed surfels (``surfel_area`` in units of 1 / (fx fy)): the parent's word holds d and the tilt
+    ``(sum(a) / 4) / unit_footprint(stored d)``, and the level is its decoded (depth, area).
     """
     chain = [(np.asarray(surfel_depth, F), np.asarray(surfel_area, F))]
     for m in range(levels):
@@ -377,13 +408,18 @@ def ibao_surfel_mip(surfel_depth, surfel_area, levels, record=None):
         surf = area_sum > 0
         with np.errstate(all="ignore"):
             d = depth_sum / np.where(surf, area_sum, F(1))
+            if surfel_format == "packed":
+                stored_d = ((d.view(U32) + SURFEL_DEPTH_ROUND) & SURFEL_DEPTH_MASK).view(F)
+                tilt = area_sum * F(0.25) / np.where(surf, unit_footprint(stored_d, ortho), F(1))
+                chain.append(unpack_surfels(pack_surfels(surf, d, tilt), ortho))
+                continue
         chain.append((np.where(surf, d, F(0)), area_sum * F(0.25)))
     return chain
 
 
 def ibao(depth, camera: Camera, packed, pattern, *, radius, max_radius_px, bias, strength,
          form_factor=None, interleaved=None, power=None, record=None,
-         filtered=True, mip_levels=None):
+         filtered=True, mip_levels=None, surfel_format=None):
     """Twin of the IBAO pass (section V): surfels, the kernel, the filter; (H, W) float32.
 
     ``pattern`` is the fixed pattern (``disk_pattern(N)``); with
@@ -395,6 +431,7 @@ def ibao(depth, camera: Camera, packed, pattern, *, radius, max_radius_px, bias,
     kernel's own output).  ``mip_levels``: samples beyond ``max_radius_px`` read the
     surfel mip chain (:func:`ibao_surfel_mip`) at the level that keeps them within
     ``max_radius_px`` texels, and the region reaches ``max_radius_px 2^mip_levels``.
+    ``surfel_format``: the texel of the surfels and their chain (default: the library's).
     """
     from ibao_cl.ibao import BUNNELL_RECEIVER_GAIN, POWER_STEPS, TILE_SLOTS, IBAOParams, interleaved_patterns
 
@@ -403,9 +440,10 @@ def ibao(depth, camera: Camera, packed, pattern, *, radius, max_radius_px, bias,
     interleaved = defaults.pattern == "interleaved" if interleaved is None else interleaved
     power = defaults.power if power is None else power
     mip_levels = defaults.mip_levels if mip_levels is None else mip_levels
+    surfel_format = defaults.surfel_format if surfel_format is None else surfel_format
 
     cam = Cam(camera)
-    surfel_depth, surfel_area = ibao_surfels(depth, camera, packed)
+    surfel_depth, surfel_area = ibao_surfels(depth, camera, packed, surfel_format=surfel_format)
     h, w = surfel_depth.shape
     j, i, u, v = cam.pixel_grid()
     radius, bias, strength = F(radius), F(bias), F(strength)
@@ -416,11 +454,13 @@ def ibao(depth, camera: Camera, packed, pattern, *, radius, max_radius_px, bias,
         d = np.where(surf, surfel_depth, F(1))
         n_p = oct_decode(packed)
         p = cam.unproject(u, v, d)
-        chain = ibao_surfel_mip(surfel_depth, surfel_area, mip_levels)
+        chain = ibao_surfel_mip(surfel_depth, surfel_area, mip_levels, surfel_format=surfel_format, ortho=cam.ortho)
         cap = F(max_radius_px) * F(2.0 ** mip_levels)
         r_px = vmin(radius * cam.pixels_per_unit(d), cap)
         reach_scale = r_px * r_px * (F(1) / (F(max_radius_px) * F(max_radius_px)))
         share = r_px * r_px / F(len(pattern))
+        if surfel_format == "packed":  # the surfels' area unit, 1 / (fx fy)
+            share = share * (cam.inv_fx * cam.inv_fy)
         if form_factor == "bunnell":
             gain = F(BUNNELL_RECEIVER_GAIN)
         else:

@@ -19,6 +19,10 @@ MAX_SAMPLES = 256
 #: (IBAO_FORM=IBAO_FORM_DISK, ...) and the pattern as IBAO_INTERLEAVED.
 FORM_FACTORS = ("bunnell", "disk")
 PATTERNS = ("fixed", "interleaved")
+#: Surfel texels of kernels/ibao.cl (IBAO_SURFEL): "float", (depth, world area per pixel) as two float32;
+#: "packed", one 32-bit word (depth to 15 mantissa bits, a tilt code): bytes per texel.
+SURFEL_BYTES = {"float": 8, "packed": 4}
+SURFEL_FORMATS = tuple(SURFEL_BYTES)
 #: Bunnell's saturated receiver gain, with his form factor (the paper's variant).
 BUNNELL_RECEIVER_GAIN = 2.0
 #: The final exponent is a whole number of eighths (computed with square roots, bit for bit):
@@ -38,12 +42,13 @@ FORM_FACTOR = "disk"
 PATTERN = "interleaved"
 POWER = 1.75
 MIP_LEVELS = 7
+SURFEL_FORMAT = "packed"
 #: Levels the surfel mip chain may have (kernels/common.h, MAX_MIP_LEVELS: what a trace word can name).
 MAX_MIP_LEVELS = 7
 #: The paper's variant as this library had it before the tuned defaults: one fixed pattern, Bunnell's form
-#: factor, the paper's 32-pixel cap, no filter pass.
+#: factor, the paper's 32-pixel cap, no filter pass, 8-byte surfels.
 PAPER_VARIANT = {"pattern": "fixed", "form_factor": "bunnell", "max_radius_px": 32.0, "bias": 0.05,
-                 "strength": 1.0, "power": 1.0, "mip_levels": 0}
+                 "strength": 1.0, "power": 1.0, "mip_levels": 0, "surfel_format": "float"}
 
 
 @functools.lru_cache(maxsize=None)
@@ -146,16 +151,19 @@ class IBAOParams:
     pattern: str
     power: float
     mip_levels: int
+    surfel_format: str
 
     @classmethod
     def check(cls, *, radius=1.0, samples=16, max_radius_px=MAX_RADIUS_PX, bias=BIAS, strength=STRENGTH,
               form_factor=FORM_FACTOR, pattern=PATTERN,
-              power=POWER, mip_levels=MIP_LEVELS) -> IBAOParams:
+              power=POWER, mip_levels=MIP_LEVELS, surfel_format=SURFEL_FORMAT) -> IBAOParams:
         """Checked parameters; the defaults are :func:`ibao`'s (tuned: README, "Defaults")."""
         if form_factor not in FORM_FACTORS:
             raise InputError(f"form_factor must be one of {FORM_FACTORS}, got {form_factor!r}")
         if pattern not in PATTERNS:
             raise InputError(f"pattern must be one of {PATTERNS}, got {pattern!r}")
+        if surfel_format not in SURFEL_FORMATS:
+            raise InputError(f"surfel_format must be one of {SURFEL_FORMATS}, got {surfel_format!r}")
         power = _checks.eighths("power", power)
         mip_levels = _checks.integer("mip_levels", mip_levels, 0, MAX_MIP_LEVELS)
         return cls(
@@ -169,6 +177,7 @@ class IBAOParams:
             pattern=pattern,
             power=float(power),
             mip_levels=mip_levels,
+            surfel_format=surfel_format,
         )
 
     @property
@@ -188,6 +197,11 @@ class IBAOParams:
         return _checks.power_parts(self.power)
 
     @property
+    def surfel_bytes(self) -> int:
+        """Bytes per surfel texel (every level of the chain)."""
+        return SURFEL_BYTES[self.surfel_format]
+
+    @property
     def filtered(self) -> bool:
         """Whether the de-interleaving filter follows the sampling pass."""
         return self.pattern == "interleaved"
@@ -200,6 +214,7 @@ class IBAOParams:
         return {
             "NS": self.samples,
             "IBAO_FORM": f"IBAO_FORM_{self.form_factor.upper()}",
+            "IBAO_SURFEL": f"IBAO_SURFEL_{self.surfel_format.upper()}",
             "IBAO_LOCAL_TILE": 0,  # the tile's apron where enqueue_ibao uses it
             "FILTER_TAPS": len(DEINTERLEAVE_TAPS),  # the de-interleaving filter's taps: ends, then ones
             "FILTER_END_WEIGHT": DEINTERLEAVE_END_WEIGHT,
@@ -231,7 +246,7 @@ def mip_layout(shape: LaunchShape, levels: int) -> np.ndarray:
 
 
 def chain_texels(shape: LaunchShape, levels: int) -> int:
-    """Texels of the surfel buffer with its mip levels 1..``levels`` (8 bytes each)."""
+    """Texels of the surfel buffer with its mip levels 1..``levels``."""
     return sum(level.padded_pixels for level in mip_shapes(shape, levels))
 
 
@@ -247,7 +262,8 @@ DEINTERLEAVE_AXES = ("rows", "columns")
 
 def surfel_buffer(frame: DeviceFrame, params: IBAOParams, tag: str = "ibao:surfels"):
     """A device buffer for the surfels of ``frame`` and, with ``params.mip_levels``, their mip chain."""
-    return frame.runtime.buffer(f"{tag}:{params.mip_levels}", chain_texels(frame.shape, params.mip_levels) * 8)
+    return frame.runtime.buffer(f"{tag}:{params.mip_levels}:{params.surfel_format}",
+                                chain_texels(frame.shape, params.mip_levels) * params.surfel_bytes)
 
 
 def enqueue_surfels(frame: DeviceFrame, params: IBAOParams, surfels, *, trace=None, wait_for=None,
@@ -258,7 +274,7 @@ def enqueue_surfels(frame: DeviceFrame, params: IBAOParams, surfels, *, trace=No
     ``surfels`` holds the chain (:func:`surfel_buffer`); ``trace`` records ``ibao_surfels`` only.  It is
     built in the same program as the ``ibao`` kernel of ``params``.  ``events``: as :func:`enqueue_ibao`'s.
     """
-    needed = chain_texels(frame.shape, params.mip_levels) * 8
+    needed = chain_texels(frame.shape, params.mip_levels) * params.surfel_bytes
     if surfels.size < needed:
         raise ValueError(f"surfels holds {surfels.size} bytes; the surfels of a {frame.shape.width}x"
                          f"{frame.shape.height} frame with {params.mip_levels} mip levels need {needed} "
@@ -341,7 +357,7 @@ def tile_apron(frame: DeviceFrame, params: IBAOParams, tile: bool | None = None)
 
 def tile_texel_bytes(params: IBAOParams) -> int:
     """Local-memory bytes per texel of IBAO's tile: the surfel (depth and area)."""
-    return 8
+    return params.surfel_bytes
 
 
 def ibao_trace_stride(frame: DeviceFrame, params: IBAOParams, tile: bool | None = None) -> int:
@@ -450,6 +466,7 @@ def ibao(
     pattern: str = PATTERN,
     power: float = POWER,
     mip_levels: int = MIP_LEVELS,
+    surfel_format: str = SURFEL_FORMAT,
     device=None,
     guard: tuple[int, int] = (0, 0),
 ) -> np.ndarray:
@@ -537,6 +554,15 @@ def ibao(
         level's texels, so the region grows to ``max_radius_px * 2**mip_levels``
         pixels (the whole radius R nearer the camera) while each level's
         footprint keeps the cap (kernels/ibao.cl, "The surfel mip chain").
+    surfel_format : {"float", "packed"}
+        The surfel texel every level of the chain stores and the samples
+        read: ``"float"``, depth and world area per pixel as two float32
+        (8 bytes); ``"packed"``, one 32-bit word (4 bytes) -- the depth's
+        float rounded to 15 mantissa bits (relative error at most 2^-16) and
+        the area as a tilt, the area over the pixel footprint at that depth,
+        with 5 mantissa bits (relative error at most 2^-6): half the bytes
+        the surfel passes write and the samples read (kernels/ibao.cl, "The
+        surfel texel"; its error against ``"float"``: docs/TUNING.md, "Packed surfels").
     device : str, pyopencl.Device or Runtime, optional
         OpenCL device by name substring (``$IBAO_CL_DEVICE``; default: a GPU,
         else PoCL's CPU device).
@@ -559,6 +585,6 @@ def ibao(
     params = IBAOParams.check(
         radius=radius, samples=samples, max_radius_px=max_radius_px, bias=bias,
         strength=strength, form_factor=form_factor, pattern=pattern,
-        power=power, mip_levels=mip_levels,
+        power=power, mip_levels=mip_levels, surfel_format=surfel_format,
     )
     return run(enqueue_ibao_method, params, depth, camera, normals, device=device, guard=guard, tag="ibao")

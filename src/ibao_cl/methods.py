@@ -53,23 +53,33 @@ class Kernel:
     """
 
     name: str
-    #: bytes per texel of buffers 0 (depth), 1 (normals), 2 (AO) as read, then of IBAO's mip levels 1.. if it reads them
-    texel_bytes: tuple[int, ...]
+    #: bytes per texel of buffers 0 (depth), 1 (normals), 2 (AO) as read, then of IBAO's mip levels 1.. if it reads
+    #: them; or a function of the checked parameters giving them (IBAO's surfel format)
+    texel_bytes: tuple[int, ...] | Callable[[Any], tuple[int, ...]]
     check: Callable[[dict], Any]
     stride: Callable[[DeviceFrame, Any], int]
     enqueue: Callable[..., Any]
-    output_dtype: np.dtype = np.dtype(np.float32)
+    output_dtype: np.dtype | Callable[[Any], np.dtype] = np.dtype(np.float32)  #: or a function of the parameters
     prepare: Callable[..., tuple] = lambda frame, params, ao: (None, [])
     lanes: int | None = None  #: pixels per work-item it must run with (None: the device's choice)
     reconstructs_normals: bool = False  #: it ignores given normals
 
+    def texels(self, params) -> tuple[int, ...]:
+        """Bytes per texel of the buffers the pass reads with checked ``params``."""
+        return self.texel_bytes(params) if callable(self.texel_bytes) else self.texel_bytes
+
+    def output(self, params) -> np.dtype:
+        """The dtype of the pass's output image with checked ``params``."""
+        return self.output_dtype(params) if callable(self.output_dtype) else self.output_dtype
+
     def run_once(self, frame: DeviceFrame, params, *, tag: str = "kernel") -> np.ndarray:
         """The pass run once, untraced, on a resident ``frame`` with its inputs prepared: its output image."""
         rt = frame.runtime
-        out = rt.buffer(f"{tag}:out", frame.shape.padded_pixels * self.output_dtype.itemsize)
+        dtype = self.output(params)
+        out = rt.buffer(f"{tag}:out", frame.shape.padded_pixels * dtype.itemsize)
         state, ready = self.prepare(frame, params, None)
         done = self.enqueue(frame, params, state, out, None, ready)
-        return rt.download_image(out, frame.shape, dtype=self.output_dtype, wait_for=[done])
+        return rt.download_image(out, frame.shape, dtype=dtype, wait_for=[done])
 
 
 @dataclass(frozen=True)
@@ -280,8 +290,19 @@ def _ibao_params(keywords: dict) -> IBAOParams:
     return IBAOParams.check(**pick(keywords, IBAO_KEYWORDS, ignored=()))
 
 
-#: IBAO's sampling pass reads 8-byte surfels at level 0 (buffer 0) and at every mip level.
-SURFEL_TEXEL_BYTES = (8, 4, 4) + (8,) * MAX_MIP_LEVELS
+def _surfel_texel_bytes(params) -> tuple[int, ...]:
+    """IBAO's surfel passes read surfels at level 0 (buffer 0) and at every mip level."""
+    p = params.params if isinstance(params, MipPass) else params
+    return (p.surfel_bytes, 4, 4) + (p.surfel_bytes,) * MAX_MIP_LEVELS
+
+
+def _surfel_dtype(params) -> np.dtype:
+    """A surfel texel as the surfel passes write it: (depth, area) float32 pairs, or the packed words."""
+    p = params.params if isinstance(params, MipPass) else params
+    return SURFEL_DTYPES[p.surfel_format]
+
+
+SURFEL_DTYPES = {"float": np.dtype([("depth", "<f4"), ("area", "<f4")]), "packed": np.dtype(np.uint32)}
 
 
 def _surfels_ready(frame: DeviceFrame, params, ao):
@@ -327,14 +348,15 @@ def _mip_level(frame: DeviceFrame, p: MipPass, chain, out, trace, wait_for):
     level = mip_shapes(frame.shape, p.level)[p.level]
     rt = frame.runtime
     cleared = rt.fill_zeros(out, wait_for=[built])
-    return rt.copy_rows(chain, out, rows=level.height, row_bytes=level.width * 8,
-                        src_offset=int(mip_layout(frame.shape, p.level)[2 * p.level]) * 8,
-                        src_pitch=level.pitch * 8, dst_pitch=frame.shape.pitch * 8, wait_for=[cleared])
+    texel = p.params.surfel_bytes
+    return rt.copy_rows(chain, out, rows=level.height, row_bytes=level.width * texel,
+                        src_offset=int(mip_layout(frame.shape, p.level)[2 * p.level]) * texel,
+                        src_pitch=level.pitch * texel, dst_pitch=frame.shape.pitch * texel, wait_for=[cleared])
 
 
 def _ibao_kernel(tile: bool) -> Kernel:
     return Kernel(
-        "ibao-tiled" if tile else "ibao", SURFEL_TEXEL_BYTES, _ibao_params,
+        "ibao-tiled" if tile else "ibao", _surfel_texel_bytes, _ibao_params,
         lambda frame, p: ibao_trace_stride(frame, p, tile),
         lambda frame, p, surfels, out, trace, wait_for: enqueue_ibao(
             frame, p, out, surfels=surfels, tile=tile, trace=trace, deinterleave=False, wait_for=wait_for),
@@ -373,10 +395,10 @@ register(
     Kernel("ibao-surfels", (4, 4, 4), _ibao_params, lambda frame, p: SURFELS_TRACE_STRIDE,
            lambda frame, p, state, out, trace, wait_for: enqueue_surfels(  # level 0 alone: out holds one level
                frame, replace(p, mip_levels=0), out, trace=trace, wait_for=wait_for),
-           output_dtype=np.dtype([("depth", "<f4"), ("area", "<f4")])),
+           output_dtype=_surfel_dtype),
     # One level of the surfel mip chain (``mip_level``, default 1: from level 0, three quarters of the chain's work).
-    Kernel("ibao-mip", SURFEL_TEXEL_BYTES, _ibao_mip_params, lambda frame, p: MIP_TRACE_STRIDE, _mip_level,
-           prepare=_levels_below_ready, output_dtype=np.dtype([("depth", "<f4"), ("area", "<f4")])),
+    Kernel("ibao-mip", _surfel_texel_bytes, _ibao_mip_params, lambda frame, p: MIP_TRACE_STRIDE, _mip_level,
+           prepare=_levels_below_ready, output_dtype=_surfel_dtype),
     _ibao_kernel(False),
     _ibao_kernel(True),
     *(_deinterleave_kernel(axis) for axis in DEINTERLEAVE_AXES),

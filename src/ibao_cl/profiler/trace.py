@@ -111,9 +111,9 @@ def trace_kernel(kernel: str, depth, camera, *, normals=None, ao=None, local_siz
     slots = np.full(items * (stride + (stride + 1 if record_loads else 0)), UNUSED, dtype=np.uint32)
     trace_buf, copied = rt.upload(f"trace:slots:{stride}:{int(record_loads)}", slots)
     done = spec.enqueue(frame, params, state, out, TraceBuffer(trace_buf, record_loads), [copied, *ready])
-    output = rt.download_image(out, frame.shape, spec.output_dtype, wait_for=[done])
+    output = rt.download_image(out, frame.shape, spec.output(params), wait_for=[done])
     raw = rt.download(trace_buf, slots.shape, np.uint32, wait_for=[done])
     loads = decode_trace(raw[items * stride:], stride + 1) if record_loads else None
     return TracedRun(decode_trace(raw[: items * stride], stride), output, (global_x, global_y), local,
-                     spec.texel_bytes, loads)
+                     spec.texels(params), loads)
 
