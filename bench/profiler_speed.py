@@ -40,7 +40,7 @@ def _median_s(function, repeats: int) -> tuple[float, float]:
 def main(argv=None) -> None:
     import ibao_cl
     from ibao_cl.gbuffer import render_gbuffer
-    from ibao_cl.profiler import Cache, build_report, compiled, issue, presets, simulate
+    from ibao_cl.profiler import Cache, _jit, build_report, issue, presets, simulate
     from ibao_cl.profiler.trace import trace_kernel
     from ibao_cl.scenes import builtin
 
@@ -59,8 +59,8 @@ def main(argv=None) -> None:
                        samples=args.samples)
     trace = run.trace if args.trace is None else np.load(args.trace)
     print(f"{ibao_cl.__version__}: nave {width}x{height}, IBAO({args.samples}) trace of {trace.size / 1e6:.2f} M "
-          f"fetches; numba {'installed' if compiled.AVAILABLE else 'absent'}")
-    engines = ["numpy"] + (["auto"] if compiled.AVAILABLE else [])
+          f"fetches; numba {'installed' if _jit.AVAILABLE else 'absent'}")
+    engines = ["numpy"] + (["auto"] if _jit.AVAILABLE else [])
     label = {"numpy": "NumPy", "auto": "compiled"}
     caches = {"hd3870 L1": Cache(64, 32768, 16), "GA102 L1": Cache(128, 131072, 4, 32)}
     rng = np.random.default_rng(0)
@@ -72,7 +72,7 @@ def main(argv=None) -> None:
     for name, cache in caches.items():
         streams[(name, "trace L1 lines")] = rp.acc_line * 64  # the hd3870 replay's L1 accesses, as addresses
     for engine in engines:
-        compiled.ENGINE = engine
+        _jit.ENGINE = engine
         for (name, kind), addresses in streams.items():
             seconds, first = _median_s(lambda: simulate(addresses, caches[name]), args.repeats)
             print(f"  simulate {label[engine]:8s} {name:10s} {kind:15s} {addresses.size / 1e6:6.2f} M accesses "
@@ -80,7 +80,7 @@ def main(argv=None) -> None:
     for preset in ("hd3870", "ga102"):
         p = presets.preset(preset)
         for engine in engines:
-            compiled.ENGINE = engine
+            _jit.ENGINE = engine
             out = {}
 
             def replay():
@@ -98,7 +98,7 @@ def main(argv=None) -> None:
                                                             global_size=run.global_size,
                                                             texel_bytes=run.texel_bytes), 1)
                 print(f"  report   {label[engine]:8s} {preset:7s} {seconds:6.2f} s (build_report, reuse included)")
-    compiled.ENGINE = "auto"
+    _jit.ENGINE = "auto"
 
 
 if __name__ == "__main__":

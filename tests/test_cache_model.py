@@ -1,7 +1,7 @@
 """The LRU cache core against a brute-force per-access reference (identical hits, access by access).
 
 Every test runs on both engines: the NumPy one and, where numba is installed,
-the compiled one (``ibao_cl.profiler.compiled``).  The last tests compare the
+the compiled one (the numba loops beside the NumPy code, ``ibao_cl.profiler._jit``).  The last tests compare the
 two engines array for array, on random line streams and on whole replays of
 real kernel traces through every preset.
 """
@@ -14,18 +14,18 @@ import pytest
 
 import analytic
 import ibao_cl
-from ibao_cl.profiler import TRACE_DTYPE, Cache, compiled, issue, presets, report, simulate, simulate_detailed
+from ibao_cl.profiler import TRACE_DTYPE, Cache, _jit, issue, presets, report, simulate, simulate_detailed
 from ibao_cl.profiler.cache import simulate_lines
-from ibao_cl.profiler.trace import UNUSED, decode_trace, trace_kernel
+from ibao_cl.profiler.trace import UNUSED, _decode_compiled, decode_trace, trace_kernel
 
-ENGINES = ["numpy"] + (["compiled"] if compiled.AVAILABLE else [])
+ENGINES = ["numpy"] + (["compiled"] if _jit.AVAILABLE else [])
 
 
 @pytest.fixture(params=ENGINES, autouse=True)
 def engine(request, monkeypatch):
     """Run the test on one engine ("numpy", or "compiled" where numba is installed)."""
-    monkeypatch.setattr(compiled, "ENGINE", "numpy" if request.param == "numpy" else "auto")
-    assert compiled.enabled() == (request.param == "compiled")
+    monkeypatch.setattr(_jit, "ENGINE", "numpy" if request.param == "numpy" else "auto")
+    assert _jit.enabled() == (request.param == "compiled")
     return request.param
 
 
@@ -33,7 +33,7 @@ def both_engines(function, monkeypatch):
     """``function()`` on the NumPy engine and on the compiled one."""
     out = []
     for name in ("numpy", "auto"):
-        monkeypatch.setattr(compiled, "ENGINE", name)
+        monkeypatch.setattr(_jit, "ENGINE", name)
         out.append(function())
     return out
 
@@ -173,7 +173,33 @@ def test_invalid_addresses():
         simulate([1], "L1")
 
 
-needs_numba = pytest.mark.skipif(not compiled.AVAILABLE, reason="the compiled engine needs numba (bench extra)")
+needs_numba = pytest.mark.skipif(not _jit.AVAILABLE, reason="the compiled engine needs numba (bench extra)")
+
+
+@_jit.jit(inline=True)
+def _inlined_square(x):
+    return x * x
+
+
+@_jit.jit
+def _called_sum(values):
+    total = 0
+    for v in values:
+        total += _inlined_square(v)
+    return total
+
+
+@_jit.jit
+def _sum_twice(values):
+    return _called_sum(values) + _called_sum(values[::-1])
+
+
+@needs_numba
+def test_jit_loops_compile_with_the_loops_they_call():
+    """A jit loop calling jit loops (one inlined) compiles in numba's nopython mode; the module keeps its names."""
+    assert _sum_twice(np.arange(5)) == 60
+    assert _sum_twice.compiled().nopython_signatures  # compiled or loaded from numba's cache
+    assert isinstance(_called_sum, _jit.Loop) and isinstance(globals()["_inlined_square"], _jit.Loop)
 
 
 @needs_numba
@@ -324,15 +350,15 @@ def test_engines_agree_on_decoding(engine, monkeypatch):
     for name, depth, run in _real_runs():
         stride = int(run.trace["fetch"].max()) + 3  # unused slots after each item's last fetch
         cases.append((name, _encode(run.trace, run.global_size[0] * run.global_size[1], stride), stride))
-        monkeypatch.setattr(compiled, "ENGINE", "numpy")
+        monkeypatch.setattr(_jit, "ENGINE", "numpy")
         _assert_same_arrays(decode_trace(cases[-1][1], stride), run.trace, f"{name} round trip")
     for name, slots, stride in cases:
         want, via_engine = both_engines(lambda: decode_trace(slots, stride), monkeypatch)
-        _assert_same_arrays(compiled.decode_trace(slots, stride, UNUSED, TRACE_DTYPE), want, name)
+        _assert_same_arrays(_decode_compiled(slots, stride), want, name)
         _assert_same_arrays(via_engine, want, f"{name} (engine)")
     assert decode_trace(one, 5).tolist() == [(2, 3, 7, 9, 2)]
     for name in ("numpy", "auto"):
-        monkeypatch.setattr(compiled, "ENGINE", name)
+        monkeypatch.setattr(_jit, "ENGINE", name)
         with pytest.raises(ValueError):
             decode_trace(np.zeros(10, np.uint32), 4)
 
@@ -377,20 +403,20 @@ def test_engines_agree_on_report_sums(engine, monkeypatch, preset):
     for name, trace, depth, geo, labels, n_labels in _report_cases():
         what = f"{name} {preset}"
         arr = issue.check_trace(trace, geo)
-        monkeypatch.setattr(compiled, "ENGINE", "numpy")
+        monkeypatch.setattr(_jit, "ENGINE", "numpy")
         kernel = ibao_cl.methods.KERNELS.get(name.split(",")[0])  # a real run: its kernel's texels (IBAO's mip levels)
         texel_bytes = kernel.texels(kernel.check({})) if kernel is not None else (4, 4, 4)
         rp = issue.replay_checked(arr, geo, p, labels, n_labels, texel_bytes)
         want_lines = report._unique_lines_per_group(rp, geo.groups)
         want_sums = report._label_sums(rp, n_labels, geo.groups)
         want_foot = report._footprints(arr, labels, n_labels)
-        lines = compiled.unique_lines_per_group(rp.req_group, rp.req_lines, rp.acc_line, geo.groups)
+        lines = report._unique_lines_compiled(rp.req_group, rp.req_lines, rp.acc_line, geo.groups)
         _assert_same_arrays(lines, want_lines, f"{what} unique lines")
-        sums = compiled.label_sums(rp, n_labels, lines) if trace.size else want_sums  # (empty: report's own zeros)
+        sums = report._label_sums_compiled(rp, n_labels, lines) if trace.size else want_sums  # (empty: report's own zeros)
         assert sums.keys() == want_sums.keys()
         for key, value in want_sums.items():
             _assert_same_arrays(sums[key], value, f"{what} {key}")
-        for got, want in zip(compiled.footprints(arr, labels, n_labels), want_foot):
+        for got, want in zip(report._footprints_compiled(arr, labels, n_labels), want_foot):
             _assert_same_arrays(got, want, f"{what} footprints")
         if name.startswith("random") or name.endswith("label"):
             continue
@@ -399,5 +425,5 @@ def test_engines_agree_on_report_sums(engine, monkeypatch, preset):
                                                            texel_bytes=texel_bytes),
                                monkeypatch)
         assert reports[0] == reports[1], what
-    assert compiled.unique_lines_per_group(np.zeros(2, np.int64), np.ones(2, np.int32),
+    assert report._unique_lines_compiled(np.zeros(2, np.int64), np.ones(2, np.int32),
                                            np.array([0, 10**9]), 1) is None  # too sparse for a table of lines

@@ -310,10 +310,10 @@ def test_presets_are_valid_and_serialisable(tmp_path):
 def test_footprints_measure_each_mip_level_in_its_own_texels(engine, monkeypatch):
     """A pixel reading texel (30, 20) on level 0 and (2, 1), (3, 1) on mip level 3 spans 1 + 2 texels, not the
     bounding box of coordinates of different textures; depth and normals share level 0's box."""
-    from ibao_cl.profiler import compiled
+    from ibao_cl.profiler import _jit
     from ibao_cl.profiler.report import _footprints
 
-    monkeypatch.setattr(compiled, "ENGINE", engine)
+    monkeypatch.setattr(_jit, "ENGINE", engine)
     rows = [(0, 0, 30, 20, 0), (0, 1, 30, 20, 1), (0, 2, 2, 1, 5), (0, 3, 3, 1, 5), (1, 0, 5, 5, 0), (1, 1, 7, 6, 0)]
     trace = np.array(rows, dtype=TRACE_DTYPE)
     area, items = _footprints(trace, np.array([0, 1]), 2)

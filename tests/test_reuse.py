@@ -3,16 +3,16 @@
 import numpy as np
 import pytest
 
-from ibao_cl.profiler import COLD, Cache, compiled, miss_ratio_curve, reuse_distances, reuse_histogram, simulate
+from ibao_cl.profiler import COLD, Cache, _jit, miss_ratio_curve, reuse_distances, reuse_histogram, simulate
 from ibao_cl.profiler.reuse import stack_distances
 
-ENGINES = ["numpy"] + (["compiled"] if compiled.AVAILABLE else [])
+ENGINES = ["numpy"] + (["compiled"] if _jit.AVAILABLE else [])
 
 
 @pytest.fixture(params=ENGINES, autouse=True)
 def engine(request, monkeypatch):
     """Run the test on one engine ("numpy", or "compiled" where numba is installed)."""
-    monkeypatch.setattr(compiled, "ENGINE", "numpy" if request.param == "numpy" else "auto")
+    monkeypatch.setattr(_jit, "ENGINE", "numpy" if request.param == "numpy" else "auto")
     return request.param
 
 
@@ -111,7 +111,7 @@ def test_invalid_input():
         miss_ratio_curve([0, 1], [0])
 
 
-@pytest.mark.skipif(not compiled.AVAILABLE, reason="the compiled engine needs numba (the bench extra)")
+@pytest.mark.skipif(not _jit.AVAILABLE, reason="the compiled engine needs numba (the bench extra)")
 @pytest.mark.parametrize("engine", ["compiled"], indirect=True)
 def test_engines_agree(engine, monkeypatch):
     """The compiled Fenwick count and the NumPy wavelet matrix: identical distances, with and without streams."""
@@ -122,6 +122,6 @@ def test_engines_agree(engine, monkeypatch):
         streams = rng.integers(0, int(rng.integers(1, 70)), n) if seed % 2 else None
         out = []
         for name in ("numpy", "auto"):
-            monkeypatch.setattr(compiled, "ENGINE", name)
+            monkeypatch.setattr(_jit, "ENGINE", name)
             out.append(stack_distances(streams, lines))
         np.testing.assert_array_equal(out[0], out[1])

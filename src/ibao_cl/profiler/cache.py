@@ -18,7 +18,10 @@ access to its line, i.e. iff its per-set stack distance is ``< ways``
 (Mattson et al., 1970).  The distances come from ``reuse.stack_distances``,
 the sector state from segmented prefix-ORs over each line's allocation epochs.
 Where numba is installed the same answers come from a compiled replay of the
-sets themselves (``compiled.py``; the tests compare the two engines).
+sets themselves (:func:`_lru_loop`, below; the tests compare the two engines):
+each set holds ``ways`` (line, last use, valid sectors) slots; an access hits
+iff its line is in its set; a miss fills the slot used longest ago (an empty
+one first).  That is the definition of LRU: the same hits, the same sectors.
 """
 
 from __future__ import annotations
@@ -30,10 +33,13 @@ import numpy as np
 
 from .._checks import nonnegative_integers, power_of_two
 
-from . import compiled
+from . import _jit
+from ._jit import jit
 from .reuse import stable_order, stack_distances
 
 MAX_SECTORS = 64  # sector masks are uint64
+#: Caches of more ways than this replay in the NumPy engine (the compiled one scans a set's ways).
+MAX_WAYS = 64
 
 
 @dataclass(frozen=True)
@@ -160,9 +166,8 @@ def simulate_detailed(byte_addresses, cache: Cache) -> CacheResult:
     if not isinstance(cache, Cache):
         raise TypeError(f"cache must be an ibao_cl.profiler.Cache, got {type(cache).__name__}")
     addr = _as_addresses(byte_addresses)
-    if compiled.enabled() and cache.ways <= compiled.MAX_WAYS and addr.size:
-        line_hit, sector_hit = compiled.simulate_addresses(addr, cache)
-        return CacheResult(line_hit=line_hit, sector_hit=sector_hit)
+    if compiled_lru(cache) and addr.size:
+        return CacheResult(*_simulate_addresses_compiled(addr, cache))
     line = addr // cache.line_bytes
     sector = (addr % cache.line_bytes) // cache.fill_bytes
     mask = np.left_shift(np.uint64(1), sector.astype(np.uint64))
@@ -198,8 +203,8 @@ def simulate_lines(set_index: np.ndarray, line: np.ndarray, sector_mask: np.ndar
     n = line.size
     if n == 0:
         return np.zeros(0, dtype=bool), np.zeros(0, dtype=np.uint64)
-    if compiled.enabled() and cache.ways <= compiled.MAX_WAYS:  # the same answers, set by set (compiled.py)
-        return compiled.lru_lines(set_index, line, sector_mask, cache.ways, cache.sectors_per_line > 1)
+    if compiled_lru(cache):  # the same answers, set by set
+        return _simulate_lines_compiled(set_index, line, sector_mask, cache)
     set_index = np.asarray(set_index, dtype=np.int64)
     line = np.asarray(line, dtype=np.int64)
     dist = stack_distances(set_index, line, cap=cache.ways)
@@ -242,3 +247,132 @@ def _missed_sectors(set_index: np.ndarray, line: np.ndarray, mask: np.ndarray, l
 
 def _as_addresses(byte_addresses) -> np.ndarray:
     return nonnegative_integers(byte_addresses, "byte_addresses", scalar_ok=True)
+
+
+# ---- the compiled engine: the sets themselves, replayed (numba) --------------------------------------------------
+
+
+def compiled_lru(cache: Cache) -> bool:
+    """Whether ``cache`` replays in the compiled engine (numba on, at most :data:`MAX_WAYS` ways)."""
+    return _jit.enabled() and cache.ways <= MAX_WAYS
+
+
+#: Slots past a set's ``ways`` (up to its width, :func:`_width`) are disabled: never matched, never filled.
+DISABLED_TAG = -2
+NEVER = np.iinfo(np.int64).max
+
+
+@jit
+def _width(ways):
+    """Slots per set: ways rounded up to 4, 8, 16 or MAX_WAYS (a literal width that the compiler unrolls)."""
+    return 4 if ways <= 4 else 8 if ways <= 8 else 16 if ways <= 16 else MAX_WAYS
+
+
+@jit
+def _new_sets(n_sets, ways, width):
+    """Tags (-1: empty, -2: disabled), last-use times and valid sectors of ``n_sets`` sets of ``width`` slots."""
+    tags = np.full(n_sets * width, -1, np.int64)
+    stamps = np.full(n_sets * width, -1, np.int64)
+    for s in range(n_sets):
+        for w in range(ways, width):
+            tags[s * width + w] = DISABLED_TAG
+            stamps[s * width + w] = NEVER
+    return tags, stamps, np.zeros(n_sets * width, np.uint64)
+
+
+@jit(inline=True)
+def _lookup(tags, stamps, valid, base, width, tag, want, sectored, now):
+    """One access at time ``now`` to the set in slots [base, base + width): (hit, missed sectors).
+
+    A hit refreshes its slot's last use; a miss fills the slot used longest ago (an empty one first: last use -1;
+    disabled slots never: last use NEVER).  Lines are >= 0, so empty and disabled slots never match.
+    """
+    found = -1
+    for w in range(width):
+        found = w if tags[base + w] == tag else found
+    if found >= 0:
+        slot = base + found
+        hit = True
+        missed = (want & ~valid[slot]) if sectored else np.uint64(0)
+        valid[slot] |= want
+    else:
+        victim = 0
+        oldest = stamps[base]
+        for w in range(1, width):
+            last = stamps[base + w]
+            older = last < oldest
+            victim = w if older else victim
+            oldest = last if older else oldest
+        slot = base + victim
+        hit = False
+        missed = want
+        tags[slot] = tag
+        valid[slot] = want
+    stamps[slot] = now
+    return hit, missed
+
+
+@jit(inline=True)
+def _access(tags, stamps, valid, set_number, width, tag, want, sectored, now):
+    """:func:`_lookup` on set ``set_number`` of sets of ``width`` slots, with the width a literal."""
+    if width == 4:
+        return _lookup(tags, stamps, valid, set_number * 4, 4, tag, want, sectored, now)
+    if width == 8:
+        return _lookup(tags, stamps, valid, set_number * 8, 8, tag, want, sectored, now)
+    if width == 16:
+        return _lookup(tags, stamps, valid, set_number * 16, 16, tag, want, sectored, now)
+    return _lookup(tags, stamps, valid, set_number * MAX_WAYS, MAX_WAYS, tag, want, sectored, now)
+
+
+@jit
+def _lru_loop(set_index, line, mask, ways, n_sets, sectored):
+    """:func:`simulate_lines`'s (line_hit, missed_mask), one access after another."""
+    n = line.size
+    hit = np.empty(n, np.bool_)
+    missed = np.empty(n, np.uint64)
+    width = _width(ways)
+    tags, stamps, valid = _new_sets(n_sets, ways, width)
+    for i in range(n):
+        hit[i], missed[i] = _access(tags, stamps, valid, set_index[i], width, line[i], mask[i], sectored, i)
+    return hit, missed
+
+
+def _simulate_lines_compiled(set_index: np.ndarray, line: np.ndarray, sector_mask: np.ndarray, cache: Cache):
+    """:func:`simulate_lines`, compiled (sparse set numbers are numbered densely first)."""
+    set_index = np.ascontiguousarray(set_index, dtype=np.int64)
+    n_sets = int(set_index.max()) + 1 if set_index.size else 1
+    if n_sets > 4 * set_index.size + 1024:
+        _, set_index = np.unique(set_index, return_inverse=True)
+        set_index = set_index.astype(np.int64).ravel()
+        n_sets = int(set_index.max()) + 1
+    return _lru_loop(set_index, np.ascontiguousarray(line, dtype=np.int64),
+                     np.ascontiguousarray(sector_mask, dtype=np.uint64), cache.ways, n_sets,
+                     cache.sectors_per_line > 1)
+
+
+@jit
+def _addresses_loop(addr, line_shift, fill_shift, sets, ways, sectored):
+    """:func:`simulate_detailed`'s (line_hit, sector_hit) of byte addresses, one after another."""
+    n = addr.size
+    line_hit = np.empty(n, np.bool_)
+    sector_hit = np.empty(n, np.bool_)
+    width = _width(ways)
+    tags, stamps, valid = _new_sets(sets, ways, width)
+    pow2 = (sets & (sets - 1)) == 0
+    line_mask = (np.int64(1) << line_shift) - 1
+    modulus = np.uint64(sets)
+    for i in range(n):
+        a = addr[i]
+        line = a >> line_shift
+        want = np.uint64(1) << np.uint64((a & line_mask) >> fill_shift)
+        in_set = (line & (sets - 1)) if pow2 else np.int64(np.uint64(line) % modulus)
+        hit, missed = _access(tags, stamps, valid, in_set, width, line, want, sectored, i)
+        line_hit[i] = hit
+        sector_hit[i] = hit and missed == 0
+    return line_hit, sector_hit
+
+
+def _simulate_addresses_compiled(addr: np.ndarray, cache: Cache) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`simulate_detailed`'s (line_hit, sector_hit) of non-negative byte addresses, compiled."""
+    return _addresses_loop(np.ascontiguousarray(addr, dtype=np.int64), cache.line_bytes.bit_length() - 1,
+                           cache.fill_bytes.bit_length() - 1, cache.sets, cache.ways, cache.sectors_per_line > 1)

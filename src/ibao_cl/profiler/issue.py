@@ -34,8 +34,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import compiled
-from .cache import simulate_lines
+from . import _jit
+from ._jit import jit
+from .cache import MAX_WAYS, _access, _new_sets, _width, simulate_lines
 from .layout import BUFFER_NAMES, DEFAULT_TEXEL_BYTES, AddressMap
 from .presets import Preset
 from .presets import preset as lookup_preset
@@ -196,8 +197,8 @@ def check_trace(trace, geometry: Geometry) -> np.ndarray:
     if arr.size == 0:
         return arr
     summary = None
-    if compiled.enabled() and integer_fields(arr):  # one compiled pass for all
-        summary = compiled.trace_summary(arr)
+    if _jit.enabled() and integer_fields(arr):  # one compiled pass for all
+        summary = _trace_summary(arr)
         low, high = summary[0], summary[1]
     else:
         low = {name: int(arr[name].min()) for name in TRACE_FIELDS}
@@ -227,6 +228,33 @@ def check_trace(trace, geometry: Geometry) -> np.ndarray:
 def integer_fields(arr: np.ndarray) -> bool:
     """Whether every field of a trace is an integer (what the compiled passes over its rows take)."""
     return all(arr.dtype[f].kind in "iu" for f in TRACE_FIELDS)
+
+
+@jit
+def _summary_loop(trace):
+    """Minimum and maximum of item, fetch, x, y, buffer, and whether (item, fetch) increases strictly."""
+    n = trace.size
+    lo = np.full(5, np.iinfo(np.int64).max, np.int64)
+    hi = np.full(5, np.iinfo(np.int64).min, np.int64)
+    ordered = True
+    previous = np.int64(-1)
+    for i in range(n):
+        row = trace[i]
+        values = (np.int64(row.item), np.int64(row.fetch), np.int64(row.x), np.int64(row.y), np.int64(row.buffer))
+        for k in range(5):
+            lo[k] = min(lo[k], values[k])
+            hi[k] = max(hi[k], values[k])
+        pair = (values[0] << 32) | (values[1] & 0xFFFFFFFF)
+        if pair <= previous and i > 0:
+            ordered = False
+        previous = pair
+    return lo, hi, ordered
+
+
+def _trace_summary(arr: np.ndarray) -> tuple[dict, dict, bool]:
+    """:func:`check_trace`'s minima, maxima (by field) and order, from one compiled pass."""
+    lo, hi, ordered = _summary_loop(arr)
+    return dict(zip(TRACE_FIELDS, lo.tolist())), dict(zip(TRACE_FIELDS, hi.tolist())), bool(ordered)
 
 
 @dataclass(frozen=True)
@@ -285,6 +313,45 @@ def _sort_keys(arr: np.ndarray, item_key: np.ndarray, amap: AddressMap, kf: _Key
     return key
 
 
+@jit
+def _keys_loop(trace, item_key, table, width, plane, fetch_shift, unit_shift):
+    """:func:`_sort_keys`'s keys, unsorted, with each texel's fill unit from ``table`` (:func:`_unit_table`)."""
+    n = trace.size
+    key = np.empty(n, np.int64)
+    for i in range(n):
+        row = trace[i]
+        unit = np.int64(table[np.int64(row.buffer) * plane + np.int64(row.y) * width + row.x])
+        key[i] = item_key[row.item] | (np.int64(row.fetch) << fetch_shift) | (unit << unit_shift)
+    return key
+
+
+def _unit_table(amap: AddressMap, unit_bytes: int, buffers: int) -> np.ndarray:
+    """L1 fill unit (address // unit_bytes) of every texel of the first ``buffers`` buffers, from the layout code."""
+    width, height = amap.width, amap.height
+    shift = unit_bytes.bit_length() - 1
+    table = np.empty(buffers * width * height, dtype=np.int32 if (amap.end >> shift) < 2**31 else np.int64)
+    ys, xs = np.divmod(np.arange(width * height, dtype=np.int64), width)
+    for b in range(buffers):
+        rows = slice(b * width * height, (b + 1) * width * height)
+        table[rows] = amap.addresses(xs, ys, np.full(xs.size, b, dtype=np.int64), check=False) >> shift
+    return table
+
+
+def _sort_keys_compiled(arr: np.ndarray, item_key: np.ndarray, amap: AddressMap, kf: _KeyFields, unit_bytes: int,
+                        buffers: int) -> np.ndarray | None:
+    """:func:`_sort_keys` from one compiled pass, or None where a texel table would cost more than it saves.
+
+    Only the ``buffers`` buffers that the trace reads need a table.
+    """
+    if arr.size < buffers * amap.width * amap.height:
+        return None
+    table = _unit_table(amap, unit_bytes, buffers)
+    key = _keys_loop(arr, item_key, table, np.int64(amap.width), np.int64(amap.width * amap.height),
+                     np.int64(kf.shift["fetch"]), np.int64(kf.shift["unit"]))
+    key.sort()
+    return key
+
+
 def replay(trace, *, width: int, height: int, local_size, preset: Preset | str, global_size=None,
            item_labels: np.ndarray | None = None, n_labels: int = 1,
            texel_bytes: tuple[int, ...] = DEFAULT_TEXEL_BYTES) -> Replay:
@@ -329,9 +396,9 @@ def replay_checked(arr: np.ndarray, geo: Geometry, preset: Preset, labels: np.nd
                    texel_bytes: tuple[int, ...] = DEFAULT_TEXEL_BYTES) -> Replay:
     """:func:`replay` on arguments already validated (a trace from :func:`check_trace`)."""
     amap = AddressMap(geo.width, geo.height, preset.layout, tuple(texel_bytes))
-    if arr.size and int(arr["buffer"].max()) >= len(amap.texel_bytes):
-        raise ValueError(f"the trace reads buffer {int(arr['buffer'].max())} but texel_bytes names "
-                         f"{len(amap.texel_bytes)} buffers")
+    buffers = int(arr["buffer"].max()) + 1 if arr.size else 0
+    if buffers > len(amap.texel_bytes):
+        raise ValueError(f"the trace reads buffer {buffers - 1} but texel_bytes names {len(amap.texel_bytes)} buffers")
     l1 = preset.l1
     sizes = {"label": n_labels, "unit": max(-(-amap.end // l1.fill_bytes), l1.sectors_per_line),
              "cu": preset.compute_units, "wave": geo.waves_per_group(preset.wavefront), "slot": preset.resident_groups,
@@ -344,17 +411,18 @@ def replay_checked(arr: np.ndarray, geo: Geometry, preset: Preset, labels: np.nd
     kf = _key_fields(["label", "unit", "cu", *time_fields], sizes)
     item_key = _item_keys(geo, preset, labels, kf)
     sector_shift = l1.sectors_per_line.bit_length() - 1
-    fast = compiled.enabled() and arr.size > 0  # the same arrays from compiled passes (compiled.py)
-    key = compiled.issue_keys(arr, item_key, amap, kf, l1.fill_bytes) if fast else None
+    fast = _jit.enabled() and arr.size > 0  # the same arrays from compiled passes (the *_loop functions)
+    key = _sort_keys_compiled(arr, item_key, amap, kf, l1.fill_bytes, buffers) if fast else None
     if key is None:
         key = _sort_keys(arr, item_key, amap, kf, l1.fill_bytes)
-    else:
-        key.sort()
-    t = compiled.coalesce(key, kf, sector_shift) if fast else _coalesce(key, kf, sector_shift)
+    t = _coalesce_compiled(key, kf, sector_shift) if fast else _coalesce(key, kf, sector_shift)
     del key
     req_group = t["req_cu"] + preset.compute_units * (t["req_batch"] * preset.resident_groups + t["req_slot"])
-    fast &= max(l1.ways, preset.l2.ways) <= compiled.MAX_WAYS
-    simulate, outcomes = (_compiled_hierarchy, _compiled_outcomes) if fast else (_simulate_hierarchy, _unit_outcomes)
+    fast &= max(l1.ways, preset.l2.ways) <= MAX_WAYS
+    if fast:
+        simulate, outcomes = _simulate_hierarchy_compiled, _unit_outcomes_compiled
+    else:
+        simulate, outcomes = _simulate_hierarchy, _unit_outcomes
     sim = simulate(t["acc_line"], t["acc_mask"], t["req_cu"][t["acc_request"]], preset)
     unit_l1_hit, unit_l2_hit, unit_l2_bytes, unit_dram = outcomes(
         t["unit_bit"], t["unit_access"], sim["l1_missed"], sim["l2_missed"], preset)
@@ -437,6 +505,103 @@ def _coalesce(key: np.ndarray, kf: _KeyFields, sector_shift: int) -> dict[str, n
     }
 
 
+@jit
+def _coalesce_counts(key, unit_shift, sector_shift, line_bits):
+    """The numbers of units, L1 accesses and requests among the sorted keys."""
+    n = key.size
+    units = accesses = requests = 0
+    for i in range(n):
+        k = key[i]
+        if i == 0 or (k >> unit_shift) != (key[i - 1] >> unit_shift):
+            units += 1
+            a = k >> (unit_shift + sector_shift)
+            if i == 0 or a != (key[i - 1] >> (unit_shift + sector_shift)):
+                accesses += 1
+                if i == 0 or (a >> line_bits) != (key[i - 1] >> (unit_shift + sector_shift + line_bits)):
+                    requests += 1
+    return units, accesses, requests
+
+
+@jit
+def _coalesce_loop(key, unit_shift, sector_shift, line_bits, label_mask, units, accesses, requests):
+    """:func:`_coalesce`'s arrays (request fields still packed in ``req_key``), in one pass over the keys."""
+    n = key.size
+    groups = 0
+    for i in range(n):
+        if i == 0 or key[i] != key[i - 1]:
+            groups += 1
+    fg_unit = np.empty(groups, np.int32)
+    fg_label = np.empty(groups, np.int64)
+    fg_count = np.empty(groups, np.int32)
+    unit_access = np.empty(units, np.int32)
+    unit_lanes = np.empty(units, np.int32)
+    unit_bit = np.empty(units, np.uint8)
+    acc_line = np.empty(accesses, np.int64)
+    acc_mask = np.empty(accesses, np.uint64)
+    acc_request = np.empty(accesses, np.int32)
+    req_key = np.empty(requests, np.int64)
+    req_lanes = np.empty(requests, np.int32)
+    req_lines = np.empty(requests, np.int32)
+    req_units = np.empty(requests, np.int32)
+    g = u = a = r = -1
+    access_shift = unit_shift + sector_shift
+    request_shift = access_shift + line_bits
+    sector_mask = (np.int64(1) << sector_shift) - 1
+    line_mask = (np.int64(1) << line_bits) - 1
+    one = np.uint64(1)
+    for i in range(n):
+        k = key[i]
+        first = i == 0
+        if first or k != key[i - 1]:
+            if first or (k >> unit_shift) != (key[i - 1] >> unit_shift):
+                if first or (k >> access_shift) != (key[i - 1] >> access_shift):
+                    if first or (k >> request_shift) != (key[i - 1] >> request_shift):
+                        r += 1
+                        req_key[r] = k >> request_shift
+                        req_lanes[r] = 0
+                        req_lines[r] = 0
+                        req_units[r] = 0
+                    a += 1
+                    acc_line[a] = (k >> access_shift) & line_mask
+                    acc_mask[a] = 0
+                    acc_request[a] = r
+                    req_lines[r] += 1
+                u += 1
+                bit = (k >> unit_shift) & sector_mask
+                unit_bit[u] = bit
+                unit_access[u] = a
+                unit_lanes[u] = 0
+                acc_mask[a] |= one << np.uint64(bit)
+                req_units[r] += 1
+            g += 1
+            fg_unit[g] = u
+            fg_label[g] = k & label_mask
+            fg_count[g] = 0
+        fg_count[g] += 1
+        unit_lanes[u] += 1
+        req_lanes[r] += 1
+    return (fg_unit, fg_label, fg_count, unit_access, unit_lanes, unit_bit, acc_line, acc_mask, acc_request,
+            req_key, req_lanes, req_lines, req_units)
+
+
+#: The arrays of :func:`_coalesce_loop`, in order.
+_COALESCED = ("fg_unit", "fg_label", "fg_count", "unit_access", "unit_lanes", "unit_bit", "acc_line", "acc_mask",
+              "acc_request", "req_key", "req_lanes", "req_lines", "req_units")
+
+
+def _coalesce_compiled(key: np.ndarray, kf: _KeyFields, sector_shift: int) -> dict[str, np.ndarray]:
+    """:func:`_coalesce`'s arrays (same dtypes): the sizes from one compiled pass, the arrays from a second."""
+    unit_shift, line_bits = kf.shift["unit"], kf.bits["unit"] - sector_shift
+    sizes = _coalesce_counts(key, unit_shift, sector_shift, line_bits)
+    t = dict(zip(_COALESCED, _coalesce_loop(key, unit_shift, sector_shift, line_bits, (1 << kf.bits["label"]) - 1,
+                                            *sizes)))
+    t["fg_label"] = t["fg_label"].astype(np.uint8 if kf.bits["label"] <= 8 else np.int32)
+    req_key, base = t.pop("req_key"), kf.shift["cu"]
+    for name in ("cu", "slot", "batch"):
+        t[f"req_{name}"] = (req_key >> (kf.shift[name] - base)) & ((1 << kf.bits[name]) - 1)
+    return t
+
+
 def _simulate_hierarchy(acc_line: np.ndarray, acc_mask: np.ndarray, acc_cu: np.ndarray, preset: Preset) -> dict:
     """L1 on every access, then L2 on the accesses with L1 misses, in the same (global) order."""
     l1, l2 = preset.l1, preset.l2
@@ -465,17 +630,72 @@ def _l2_covers(preset: Preset) -> np.ndarray:
     return np.array([_l2_cover(b, f1, f2) for b in range(preset.l1.sectors_per_line)], dtype=np.uint64)
 
 
-def _compiled_hierarchy(acc_line: np.ndarray, acc_mask: np.ndarray, acc_cu: np.ndarray, preset: Preset) -> dict:
-    """:func:`_simulate_hierarchy`'s dict from the compiled engine (compiled.py)."""
-    return compiled.hierarchy(acc_line, acc_mask, acc_cu, preset, _l2_covers(preset))
+@jit
+def _popcount(x):
+    count = 0
+    while x:
+        x &= x - np.uint64(1)
+        count += 1
+    return count
 
 
-def _compiled_outcomes(u_bit, unit_access, l1_missed, l2_missed, preset: Preset):
-    """:func:`_unit_outcomes`'s arrays from the compiled engine (compiled.py)."""
-    f1, f2 = preset.l1.fill_bytes, preset.l2.fill_bytes
-    r = max(f2 // f1, 1)
-    group = np.array([((1 << r) - 1) << ((b // r) * r) for b in range(preset.l1.sectors_per_line)], dtype=np.uint64)
-    return compiled.unit_outcomes(u_bit, unit_access, l1_missed, l2_missed, _l2_covers(preset), group, f1, f2)
+@jit
+def _hierarchy_loop(acc_line, acc_mask, acc_cu, l1_of_cu, l1_ways, l1_sets, l1_sectored, l2_of_cu, l2_ways,
+                    l2_sets, l2_sectored, cover, l1_units, l2_fill_bytes, l1_instances, l2_instances):
+    """:func:`_simulate_hierarchy`'s arrays: each access through its L1 set, and on a miss through its L2 set."""
+    n = acc_line.size
+    l1_pow2, l2_pow2 = (l1_sets & (l1_sets - 1)) == 0, (l2_sets & (l2_sets - 1)) == 0
+    width1, width2 = _width(l1_ways), _width(l2_ways)
+    tags1, stamps1, valid1 = _new_sets(l1_instances * l1_sets, l1_ways, width1)
+    tags2, stamps2, valid2 = _new_sets(l2_instances * l2_sets, l2_ways, width2)
+    l1_instance = np.empty(n, np.int32)
+    l1_hit = np.empty(n, np.bool_)
+    l1_missed = np.empty(n, np.uint64)
+    l2_requested = np.zeros(n, np.uint64)
+    l2_hit = np.zeros(n, np.bool_)
+    l2_missed = np.zeros(n, np.uint64)
+    dram_bytes = np.zeros(n, np.int32)
+    zero, one = np.uint64(0), np.uint64(1)
+    sets1, sets2 = np.uint64(l1_sets), np.uint64(l2_sets)
+    for i in range(n):
+        tag = acc_line[i]
+        cu = acc_cu[i]
+        instance = l1_of_cu[cu]
+        l1_instance[i] = instance
+        in_set = (tag & (l1_sets - 1)) if l1_pow2 else np.int64(np.uint64(tag) % sets1)
+        hit, missed = _access(tags1, stamps1, valid1, instance * l1_sets + in_set, width1, tag, acc_mask[i],
+                              l1_sectored, i)
+        l1_hit[i] = hit
+        l1_missed[i] = missed
+        if missed == zero:
+            continue
+        want2 = zero
+        for bit in range(l1_units):
+            if (missed >> np.uint64(bit)) & one:
+                want2 |= cover[bit]
+        l2_requested[i] = want2
+        in_set = (tag & (l2_sets - 1)) if l2_pow2 else np.int64(np.uint64(tag) % sets2)
+        hit, missed2 = _access(tags2, stamps2, valid2, l2_of_cu[cu] * l2_sets + in_set, width2, tag, want2,
+                               l2_sectored, i)
+        l2_hit[i] = hit
+        l2_missed[i] = missed2
+        dram_bytes[i] = _popcount(missed2) * l2_fill_bytes
+    return l1_instance, l1_hit, l1_missed, l2_requested, l2_hit, l2_missed, dram_bytes
+
+
+def _simulate_hierarchy_compiled(acc_line: np.ndarray, acc_mask: np.ndarray, acc_cu: np.ndarray,
+                                 preset: Preset) -> dict:
+    """:func:`_simulate_hierarchy`'s dict in one compiled pass (L1, then L2 on each L1 miss, in order)."""
+    l1, l2 = preset.l1, preset.l2
+    cus = np.arange(preset.compute_units, dtype=np.int64)
+    out = _hierarchy_loop(
+        np.ascontiguousarray(acc_line, dtype=np.int64), np.ascontiguousarray(acc_mask, dtype=np.uint64),
+        np.ascontiguousarray(acc_cu, dtype=np.int64), cus // preset.l1_shared_by, l1.ways, l1.sets,
+        l1.sectors_per_line > 1, cus // preset.l2_group, l2.ways, l2.sets, l2.sectors_per_line > 1,
+        _l2_covers(preset), l1.sectors_per_line, l2.fill_bytes, -(-preset.compute_units // preset.l1_shared_by),
+        -(-preset.compute_units // preset.l2_group))
+    names = ("l1_instance", "l1_hit", "l1_missed", "l2_requested", "l2_hit", "l2_missed", "dram_bytes")
+    return dict(zip(names, out))
 
 
 def _to_l2_units(l1_mask: np.ndarray, preset: Preset) -> np.ndarray:
@@ -516,3 +736,40 @@ def _unit_outcomes(u_bit, unit_access, l1_missed, l2_missed, preset: Preset):
         dram = np.where(x2_here != 0, f2 / np.maximum(sharing, 1), 0.0)
     dram[~missed] = 0.0
     return ~missed, l2_hit, missed * float(f1), dram
+
+
+@jit
+def _outcomes_loop(u_bit, unit_access, l1_missed, l2_missed, cover, group, f1, f2):
+    """:func:`_unit_outcomes`'s four arrays, one unit after another."""
+    n = u_bit.size
+    l1_hit = np.empty(n, np.bool_)
+    l2_hit = np.empty(n, np.bool_)
+    l2_bytes = np.empty(n, np.float64)
+    dram = np.empty(n, np.float64)
+    one, zero = np.uint64(1), np.uint64(0)
+    for i in range(n):
+        bit = u_bit[i]
+        a = unit_access[i]
+        missed = (l1_missed[a] >> np.uint64(bit)) & one
+        x2 = l2_missed[a] & cover[bit]
+        l1_hit[i] = missed == zero
+        l2_hit[i] = missed != zero and x2 == zero
+        l2_bytes[i] = float(f1) if missed != zero else 0.0
+        if missed == zero:
+            dram[i] = 0.0
+        elif f1 >= f2:
+            dram[i] = float(_popcount(x2)) * f2
+        elif x2 != zero:
+            sharing = _popcount(l1_missed[a] & group[bit])
+            dram[i] = f2 / float(max(sharing, 1))
+        else:
+            dram[i] = 0.0
+    return l1_hit, l2_hit, l2_bytes, dram
+
+
+def _unit_outcomes_compiled(u_bit, unit_access, l1_missed, l2_missed, preset: Preset):
+    """:func:`_unit_outcomes`'s arrays from one compiled pass."""
+    f1, f2 = preset.l1.fill_bytes, preset.l2.fill_bytes
+    r = max(f2 // f1, 1)
+    group = np.array([((1 << r) - 1) << ((b // r) * r) for b in range(preset.l1.sectors_per_line)], dtype=np.uint64)
+    return _outcomes_loop(u_bit, unit_access, l1_missed, l2_missed, _l2_covers(preset), group, int(f1), int(f2))

@@ -15,11 +15,12 @@ import numpy as np
 
 from .._checks import as_image
 from ..errors import InputError
-from . import compiled
+from . import _jit
+from ._jit import jit
 from .issue import Replay, check_trace, integer_fields, issue_order, make_geometry, replay_checked
-from .layout import BUFFER_NAMES, DEFAULT_TEXEL_BYTES, buffer_level
+from .layout import BUFFER_NAMES, DEFAULT_TEXEL_BYTES, FIRST_MIP_BUFFER, buffer_level
 from .presets import preset as lookup_preset
-from .reuse import COLD, miss_ratio_curve, reuse_histogram, stack_distances
+from .reuse import COLD, counting_order, miss_ratio_curve, reuse_histogram, stack_distances
 
 ATTRIBUTION = (
     "Hit rates are per fetch: a fetch hits L1 when its L1 fill unit (sector, or line if unsectored) hit in its "
@@ -136,11 +137,11 @@ def build_report(trace, depth, *, local_size, preset, global_size=None, depth_bi
 def _label_sums(rp: Replay, n_labels: int, n_groups: int) -> dict[str, np.ndarray]:
     """Per-label sums of every additive quantity (arrays of length n_labels).
 
-    The compiled engine adds the same terms in the same order (``compiled.label_sums``): the same floats.  (An
-    empty trace stays here: ``np.bincount`` of nothing gives integer zeros.)
+    The compiled engine adds the same terms in the same order (:func:`_label_sums_compiled`): the same floats.
+    (An empty trace stays here: ``np.bincount`` of nothing gives integer zeros.)
     """
-    if compiled.enabled() and rp.fg_count.size:
-        return compiled.label_sums(rp, n_labels, _unique_lines_per_group(rp, n_groups))
+    if _jit.enabled() and rp.fg_count.size:
+        return _label_sums_compiled(rp, n_labels, _unique_lines_per_group(rp, n_groups))
 
     def per_label(weights):
         return np.bincount(rp.fg_label, weights=weights, minlength=n_labels)
@@ -168,10 +169,54 @@ def _label_sums(rp: Replay, n_labels: int, n_groups: int) -> dict[str, np.ndarra
     return out
 
 
+@jit
+def _label_sums_loop(fg_label, fg_count, fg_unit, unit_access, unit_lanes, unit_l1_hit, unit_l2_hit, unit_l2_bytes,
+                     unit_dram_bytes, acc_request, req_lanes, req_lines, req_units, req_group, group_lines, n_labels):
+    """The ten sums of :func:`_label_sums`, in rows; each term as NumPy computes it, added in the same order."""
+    group_lanes = np.zeros(group_lines.size, np.int64)  # = the fetches of each work-group
+    for r in range(req_lanes.size):
+        group_lanes[req_group[r]] += req_lanes[r]
+    sums = np.zeros((10, n_labels), np.float64)
+    for i in range(fg_label.size):
+        label = np.int64(fg_label[i])
+        count = np.float64(fg_count[i])
+        u = fg_unit[i]
+        sums[0, label] += count
+        sums[1, label] += count if unit_l1_hit[u] else 0.0
+        sums[2, label] += count if unit_l2_hit[u] else 0.0
+        share = count / unit_lanes[u]
+        sums[3, label] += share * unit_l2_bytes[u]
+        sums[4, label] += share * unit_dram_bytes[u]
+        r = acc_request[unit_access[u]]
+        req_share = count / req_lanes[r]
+        sums[5, label] += req_share
+        sums[6, label] += req_share * req_lines[r]
+        sums[7, label] += req_share * req_units[r]
+        g = req_group[r]
+        group_share = count / np.float64(group_lanes[g])
+        sums[8, label] += group_share
+        sums[9, label] += group_share * group_lines[g]
+    return sums
+
+
+#: The rows of :func:`_label_sums_loop`, in order.
+LABEL_SUMS = ("fetches", "l1_hit_fetches", "l2_hit_fetches", "l2_bytes", "dram_bytes", "requests", "request_lines",
+              "request_sectors", "groups", "group_lines")
+
+
+def _label_sums_compiled(rp: Replay, n_labels: int, group_lines: np.ndarray) -> dict[str, np.ndarray]:
+    """:func:`_label_sums`'s dict from one pass over the requests and one over the fetch groups."""
+    sums = _label_sums_loop(rp.fg_label, rp.fg_count, rp.fg_unit, rp.unit_access, rp.unit_lanes, rp.unit_l1_hit,
+                            rp.unit_l2_hit, rp.unit_l2_bytes, rp.unit_dram_bytes, rp.acc_request, rp.req_lanes,
+                            rp.req_lines, rp.req_units, rp.req_group,
+                            np.ascontiguousarray(group_lines, dtype=np.float64), int(n_labels))
+    return dict(zip(LABEL_SUMS, sums))
+
+
 def _unique_lines_per_group(rp: Replay, n_groups: int) -> np.ndarray:
     """Distinct L1 lines that each work-group's requests access (float64, one per work-group)."""
-    if compiled.enabled():
-        lines = compiled.unique_lines_per_group(rp.req_group, rp.req_lines, rp.acc_line, n_groups)
+    if _jit.enabled():
+        lines = _unique_lines_compiled(rp.req_group, rp.req_lines, rp.acc_line, n_groups)
         if lines is not None:
             return lines
     group = rp.req_group[rp.acc_request]
@@ -185,6 +230,40 @@ def _unique_lines_per_group(rp: Replay, n_groups: int) -> np.ndarray:
     return np.bincount(pairs[first] >> line_bits, minlength=n_groups).astype(np.float64)
 
 
+@jit
+def _group_lines_loop(req_group, req_lines, acc_line, n_groups, width):
+    """Distinct lines per work-group: requests by a counting sort by work-group, lines marked in a table."""
+    n = req_group.size
+    first = np.zeros(n + 1, np.int64)  # request r's L1 accesses are [first[r], first[r + 1])
+    for r in range(n):
+        first[r + 1] = first[r] + req_lines[r]
+    order, end = counting_order(req_group, n_groups)
+    seen = np.full(width, -1, np.int32)  # the last work-group that counted each line
+    lines = np.zeros(n_groups, np.float64)
+    at = 0
+    for g in range(n_groups):
+        count = 0
+        while at < end[g]:
+            r = order[at]
+            for a in range(first[r], first[r + 1]):
+                line = acc_line[a]
+                if seen[line] != g:
+                    seen[line] = g
+                    count += 1
+            at += 1
+        lines[g] = count
+    return lines
+
+
+def _unique_lines_compiled(req_group: np.ndarray, req_lines: np.ndarray, acc_line: np.ndarray,
+                           n_groups: int) -> np.ndarray | None:
+    """:func:`_unique_lines_per_group`, compiled; None where a table of every line would be too sparse."""
+    width = int(acc_line.max()) + 1 if acc_line.size else 1
+    if width > 8 * acc_line.size + (1 << 22) or n_groups >= 2**31:
+        return None
+    return _group_lines_loop(req_group, req_lines, acc_line, int(n_groups), width)
+
+
 def _footprints(arr: np.ndarray, labels: np.ndarray, n_labels: int) -> tuple[np.ndarray, np.ndarray]:
     """Per label: summed bounding-box area (texels) of each item's fetches, and items with fetches.
 
@@ -193,8 +272,8 @@ def _footprints(arr: np.ndarray, labels: np.ndarray, n_labels: int) -> tuple[np.
     """
     if arr.size == 0:
         return np.zeros(n_labels), np.zeros(n_labels, dtype=np.int64)
-    if compiled.enabled() and integer_fields(arr):
-        return compiled.footprints(arr, labels, n_labels)
+    if _jit.enabled() and integer_fields(arr):
+        return _footprints_compiled(arr, labels, n_labels)
     item = arr["item"]
     item_starts = np.flatnonzero(np.r_[True, item[1:] != item[:-1]])
     level = buffer_level(arr["buffer"])
@@ -206,6 +285,45 @@ def _footprints(arr: np.ndarray, labels: np.ndarray, n_labels: int) -> tuple[np.
     height = np.maximum.reduceat(y, starts).astype(np.int64) - np.minimum.reduceat(y, starts) + 1
     area = np.bincount(labels[item[order][starts]], weights=(width * height).astype(np.float64), minlength=n_labels)
     return area, np.bincount(labels[item[item_starts]], minlength=n_labels)
+
+
+@jit
+def _footprints_loop(trace, labels, n_labels, levels, first_mip):
+    """:func:`_footprints`'s sums, in one pass over the trace's runs of equal items."""
+    area = np.zeros(n_labels, np.float64)
+    items = np.zeros(n_labels, np.int64)
+    x0, x1 = np.zeros(levels, np.int64), np.zeros(levels, np.int64)
+    y0, y1 = np.zeros(levels, np.int64), np.zeros(levels, np.int64)
+    seen = np.zeros(levels, np.bool_)
+    n = trace.size
+    i = 0
+    while i < n:
+        item = trace[i].item
+        seen[:] = False
+        while i < n and trace[i].item == item:
+            b = np.int64(trace[i].buffer)
+            level = b - first_mip + 1 if b >= first_mip else 0
+            x, y = np.int64(trace[i].x), np.int64(trace[i].y)
+            if seen[level]:
+                x0[level], x1[level] = min(x0[level], x), max(x1[level], x)
+                y0[level], y1[level] = min(y0[level], y), max(y1[level], y)
+            else:
+                seen[level] = True
+                x0[level] = x1[level] = x
+                y0[level] = y1[level] = y
+            i += 1
+        label = labels[item]
+        for level in range(levels):  # ascending, as _footprints adds them
+            if seen[level]:
+                area[label] += np.float64((x1[level] - x0[level] + 1) * (y1[level] - y0[level] + 1))
+        items[label] += 1
+    return area, items
+
+
+def _footprints_compiled(arr: np.ndarray, labels: np.ndarray, n_labels: int) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_footprints`'s (area, items) of a trace with integer fields, compiled."""
+    return _footprints_loop(arr, np.ascontiguousarray(labels, dtype=np.int64), int(n_labels), len(BUFFER_NAMES),
+                            FIRST_MIP_BUFFER)
 
 
 def _ratio(num, den):

@@ -16,7 +16,9 @@ Python loop.  Independent streams (cache sets, L1 instances) share one pass:
 accesses are stably sorted by stream and values kept relative to the stream
 start.  Immediate repeats (distance 0) are dropped first: that changes no
 other distance.  Where numba is installed, uncapped distances come from a
-compiled Fenwick-tree count instead (``compiled.py``; the same numbers).
+compiled Fenwick-tree count instead (:func:`_fenwick_loop`; the same numbers):
+for each access, the lines whose latest access lies between its line's
+previous access and itself, O(N log N).
 """
 
 from __future__ import annotations
@@ -25,7 +27,8 @@ import numpy as np
 
 from .._checks import nonnegative_integers
 
-from . import compiled
+from . import _jit
+from ._jit import jit
 
 INT_BITS = 63
 
@@ -235,7 +238,7 @@ def stack_distances(stream: np.ndarray | None, line: np.ndarray, *, cap: int | N
     out = np.full(n, -1, dtype=np.int64)
     if n == 0:
         return out
-    if cap is None and compiled.enabled():
+    if cap is None and _jit.enabled():
         return _stack_distances_compiled(stream, line)
     first = np.zeros(n, dtype=bool)  # first access of its stream, in stream order
     first[0] = True
@@ -288,12 +291,12 @@ def stack_distances(stream: np.ndarray | None, line: np.ndarray, *, cap: int | N
 
 
 def _stack_distances_compiled(stream: np.ndarray | None, line: np.ndarray) -> np.ndarray:
-    """:func:`stack_distances` without ``cap``: previous accesses by sorting, the counts by a Fenwick tree."""
-    dense = compiled.stack_distances(stream, line)  # all in one compiled pass where the line ids are dense
+    """:func:`stack_distances` without ``cap``: previous accesses from a table or a sort, counts by a Fenwick tree."""
+    dense = _stack_distances_dense(stream, line)  # all in one compiled pass where the line ids are dense
     if dense is not None:
         return dense
     if stream is None:
-        return compiled.distances_from_previous(previous_same(line))
+        return _fenwick_loop(previous_same(line))
     order = stable_order(stream)
     sorted_stream = stream[order]
     first = np.ones(order.size, dtype=bool)
@@ -301,7 +304,85 @@ def _stack_distances_compiled(stream: np.ndarray | None, line: np.ndarray) -> np
     del sorted_stream
     seq = _with_stream(line[order], np.cumsum(first, dtype=np.int64) - 1)
     out = np.empty(line.size, dtype=np.int64)
-    out[order] = compiled.distances_from_previous(previous_same(seq))
+    out[order] = _fenwick_loop(previous_same(seq))
+    return out
+
+
+def _stack_distances_dense(stream: np.ndarray | None, line: np.ndarray) -> np.ndarray | None:
+    """Uncapped distances in one compiled pass; None where the (stream, line) table would be too sparse."""
+    n = line.size
+    width = int(line.max()) + 1
+    n_streams = 1 if stream is None else int(stream.max()) + 1
+    if n_streams > 4 * n + 1024 or n_streams * width > 8 * n + (1 << 22):
+        return None
+    stream = np.zeros(n, dtype=np.int64) if stream is None else np.ascontiguousarray(stream, dtype=np.int64)
+    return _stack_loop(stream, np.ascontiguousarray(line, dtype=np.int64), n_streams, width)
+
+
+@jit
+def _fenwick_loop(prev):
+    """dist[i] = #{j in (prev[i], i) : j is the latest access of its line before i}; -1 without a previous access."""
+    n = prev.size
+    tree = np.zeros(n + 1, np.int32)  # Fenwick tree over positions 1..n: 1 where a line's latest access is
+    dist = np.empty(n, np.int64)
+    for i in range(n):
+        p = prev[i]
+        if p < 0:
+            dist[i] = -1
+        else:
+            total = 0
+            k = i  # positions 1..i hold accesses 0..i-1
+            while k > 0:
+                total += tree[k]
+                k &= k - 1
+            k = p + 1
+            while k > 0:
+                total -= tree[k]
+                k &= k - 1
+            dist[i] = total
+            k = p + 1
+            while k <= n:
+                tree[k] -= 1
+                k += k & -k
+        k = i + 1
+        while k <= n:
+            tree[k] += 1
+            k += k & -k
+    return dist
+
+
+@jit
+def counting_order(key, n_keys):
+    """A stable counting sort of keys in [0, n_keys): the indices in key order, and where each key's run ends."""
+    end = np.zeros(n_keys + 1, np.int64)
+    for i in range(key.size):
+        end[key[i] + 1] += 1
+    for s in range(n_keys):
+        end[s + 1] += end[s]
+    order = np.empty(key.size, np.int64)
+    for i in range(key.size):
+        s = key[i]
+        order[end[s]] = i
+        end[s] += 1  # ends as the start of key s + 1
+    return order, end
+
+
+@jit
+def _stack_loop(stream, line, n_streams, width):
+    """Distances within each stream: a stable counting sort by stream, previous accesses from a table, Fenwick."""
+    n = line.size
+    order = counting_order(stream, n_streams)[0]
+    last = np.full(n_streams * width, -1, np.int64)
+    prev = np.empty(n, np.int64)
+    for at in range(n):
+        i = order[at]
+        key = stream[i] * width + line[i]
+        prev[at] = last[key]
+        last[key] = at
+    dist = _fenwick_loop(prev)
+    out = np.empty(n, np.int64)
+    for at in range(n):
+        out[order[at]] = dist[at]
     return out
 
 

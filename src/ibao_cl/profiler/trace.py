@@ -23,7 +23,8 @@ from .. import methods
 from ..errors import InputError
 from ..frame import upload_frame
 from ..tracing import TraceBuffer
-from . import compiled
+from . import _jit
+from ._jit import jit
 
 #: dtype of a fetch trace: one row per fetch, sorted by (item, fetch).
 TRACE_DTYPE = np.dtype([("item", "<i4"), ("fetch", "<i4"), ("x", "<i4"), ("y", "<i4"), ("buffer", "u1")])
@@ -49,10 +50,10 @@ class TracedRun:
 def decode_trace(slots: np.ndarray, stride: int) -> np.ndarray:
     """Structured rows from the raw trace buffer (``(items * stride,)`` uint32).
 
-    The compiled engine writes the same rows in two passes over the slots (``compiled.decode_trace``).
+    The compiled engine writes the same rows in one pass over the slots (:func:`_decode_compiled`).
     """
-    if compiled.enabled():
-        return compiled.decode_trace(slots, stride, UNUSED, TRACE_DTYPE)
+    if _jit.enabled():
+        return _decode_compiled(slots, stride)
     slots = slots.reshape(-1, stride)
     used = slots != UNUSED
     item, fetch = np.nonzero(used)  # row-major: sorted by (item, fetch)
@@ -62,6 +63,30 @@ def decode_trace(slots: np.ndarray, stride: int) -> np.ndarray:
     out["x"] = words & np.uint32(0x7FFF)
     out["y"] = (words >> np.uint32(15)) & np.uint32(0x1FFF)
     out["buffer"] = words >> np.uint32(28)
+    return out
+
+
+@jit
+def _decode_loop(slots, stride, unused, out):
+    """Fill ``out`` with the used slots' rows, in slot order."""
+    k = 0
+    for i in range(slots.size):
+        word = slots[i]
+        if word != unused:
+            row = out[k]
+            row.item = i // stride
+            row.fetch = i % stride
+            row.x = word & 0x7FFF
+            row.y = (word >> 15) & 0x1FFF
+            row.buffer = word >> 28
+            k += 1
+
+
+def _decode_compiled(slots: np.ndarray, stride: int) -> np.ndarray:
+    """:func:`decode_trace`'s rows: the used slots counted, then filled by one compiled pass."""
+    slots = np.ascontiguousarray(slots.reshape(-1, stride), dtype=np.uint32).ravel()  # refused as NumPy refuses it
+    out = np.empty(np.count_nonzero(slots != UNUSED), dtype=TRACE_DTYPE)
+    _decode_loop(slots, np.int64(stride), UNUSED, out)
     return out
 
 
