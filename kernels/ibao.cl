@@ -64,8 +64,13 @@
  * region covers the whole radius R (up to 2^L times the cap).  A coarse sample
  * stands at its texel's centre, (x + 1/2) 2^m, at the texel's mean depth; its
  * area a' is per pixel like a level-0 texel's, so its share is r^2 / NS as ever.
- * All levels live in one buffer, level m at mip_layout[2 m] with row pitch
- * mip_layout[2 m + 1] texels (level 0: the surfels, the frame's pitch).  With
+ * All levels live in one buffer: level 0 (the surfels) at texel 0 with the
+ * frame's pitch, then from texel coarse_base a stack of levels 1..L, each
+ * coarse_pitch texels per row, level m from stack row
+ *   coarse_rows - (coarse_rows >> (m - 1))        (0, R1, R1 + R1/2, ...),
+ * coarse_rows = 2 R1 with R1 >= level 1's rows a multiple of 2^(L-1), so that
+ * level m has R1 / 2^(m-1) rows and a sample finds its level's texel in a few
+ * integer operations, without a table (ibao_cl.ibao.chain_layout).  With
  * packed surfels the sums run over u_c = a_c fx fy = unit_footprint(d_c) t_c
  * (d_c^2 t_c; t_c orthographic), which scale d' not at all and a' by fx fy:
  * the parent's tilt is t' = (sum(u_c) / 4) / unit_footprint(d').
@@ -279,7 +284,11 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
                    __global const uint *normals,   /* octahedral view-space normals */
                    __global float *ao,             /* out: ambient accessibility */
                    __constant const float *pattern, /* offsets in the unit disk (see IBAO_INTERLEAVED) */
-                   __constant const int *mip_layout, /* per level: base texel, row pitch (IBAO_MIP_LEVELS) */
+#if IBAO_MIP_LEVELS
+                   const int coarse_base,  /* the chain's level 1: first texel, */
+                   const int coarse_pitch, /* row pitch of levels 1..L, texels, */
+                   const int coarse_rows,  /* and 2 R1 (level m from row coarse_rows - (coarse_rows >> (m - 1))) */
+#endif
                    CAMERA_PARAMS,
                    const float radius,        /* R, world units */
                    const float max_radius_px, /* upper bound of the region radius, pixels */
@@ -367,18 +376,17 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
 #if IBAO_MIP_LEVELS
         /* q's level m = ceil(log4 x), x = (rho / max_radius_px)^2, clamped to [0, L]: ceil(log2 x) is
          * the exponent of x's bits less one ulp (an exact power of two falls below), and
-         * ceil(log4 x) = ceil(ceil(log2 x) / 2).  Then its texel (lx, ly) on level m, where the row
-         * pitch and base of level m apply. */
+         * ceil(log4 x) = ceil(ceil(log2 x) / 2).  Then its texel (lx, ly) on level m and the
+         * texel's index in the chain (level 0: the frame's rows; level m >= 1: its rows of the stack;
+         * a shift by -1 is one by 31 in OpenCL, and level 0 selects it away). */
         const vfloat x_reach = reach_scale * (off_x * off_x + off_y * off_y);
         const vint log2_ceil = ((v_as_int(x_reach) - 1) >> 23) - 126;
         const vint level = v_min(v_max((log2_ceil + 1) >> 1, (vint)0), (vint)IBAO_MIP_LEVELS);
-        vint level_base = 0, level_pitch = pitch;
-        for (int m = 1; m <= IBAO_MIP_LEVELS; ++m) {
-            const vint here = level == m;
-            level_base = v_select(here, (vint)mip_layout[2 * m], level_base);
-            level_pitch = v_select(here, (vint)mip_layout[2 * m + 1], level_pitch);
-        }
         const vint lx = qx >> level, ly = qy >> level;
+        const vint coarse = level > 0;
+        const vint chain_row = v_select(coarse, (vint)coarse_rows - ((vint)coarse_rows >> (level - 1)) + ly, ly);
+        const vint level_index = v_select(coarse, (vint)coarse_base, (vint)0) +
+                                 chain_row * v_select(coarse, (vint)coarse_pitch, (vint)pitch) + lx;
         const vint own_x = l.j >> level, own_y = (vint)l.i >> level;
         const vfloat texel = v_float((vint)1 << level); /* the level's texel, in pixels */
 #else
@@ -394,7 +402,7 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
             const surfel s_q = tile[inside ? (qy - tile_y0) * TILE_W + (qx - tile_x0) : 0];
             SURFEL_FIELDS(s_q, d_q, a_q);
         } else {
-            LOAD_SURFEL_IF(inside, BUF_MIP(level), surfels, level_base + ly * level_pitch + lx, lx, ly, d_q, a_q);
+            LOAD_SURFEL_IF(inside, BUF_MIP(level), surfels, level_index, lx, ly, d_q, a_q);
             TRACE_FETCH_AT(2 + TILE_LOADS + k, inside, BUF_MIP(level), lx, ly);
         }
 #elif IBAO_LOCAL_TILE
@@ -405,7 +413,7 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
         SURFEL_FIELDS(s_q, d_q, a_q);
 #else
 #if IBAO_MIP_LEVELS
-        const vint q_index = v_select(inside, level_base + ly * level_pitch + lx, l.index);
+        const vint q_index = v_select(inside, level_index, l.index);
 #else
         const vint q_index = v_select(inside, qy * pitch + qx, l.index);
 #endif

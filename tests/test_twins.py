@@ -204,6 +204,32 @@ def test_ibao_with_the_mip_chain_matches_twin(scene, kind, given, max_px, mip_le
     _assert_close(kernel, twin)
 
 
+@pytest.mark.parametrize("width,height", [(1, 1), (37, 23), (320, 180), (1283, 719)])
+@pytest.mark.parametrize("quantum,group_rows", [(16, 1), (16, 8), (64, 4)])
+@pytest.mark.parametrize("levels", [1, 3, 7])
+def test_chain_layout_keeps_every_level_apart(width, height, quantum, group_rows, levels):
+    """Each level's texels lie inside the buffer, aligned for lane-vector stores; no level's padded stores (the
+    whole work-groups of its pass) reach the frame's surfels or a level built before it; no two levels share a
+    texel.  (Padded stores may touch the next level's rows: that level is built after and overwrites them.)"""
+    from ibao_cl.ibao import chain_layout, mip_shapes
+    from ibao_cl.runtime import LaunchShape
+
+    frame = LaunchShape(width, height, quantum, group_rows)
+    layout = chain_layout(frame, levels)
+    owner = np.full(layout.texels, -1, np.int16)  # the level whose real texel each is
+    owner[: frame.pitch * frame.height].reshape(frame.height, frame.pitch)[:, :width] = 0
+    for m, shape in enumerate(mip_shapes(frame, levels)[1:], start=1):
+        base, pitch = layout.level(m)
+        assert base % quantum == 0 and pitch % quantum == 0 and shape.pitch <= pitch
+        rows = base + pitch * np.arange(shape.rows)[:, None]
+        stored = (rows + np.arange(shape.pitch)).ravel()
+        assert stored.max() < layout.texels
+        assert np.all((owner[stored] == -1) | (owner[stored] > m)), f"level {m} stores over a level it needs"
+        real = (rows[: shape.height] + np.arange(shape.width)).ravel()
+        assert np.all(owner[real] == -1), f"level {m} shares texels"
+        owner[real] = m
+
+
 def test_packed_surfels_bound_their_errors():
     """The packed word's closed forms: depth within 2^-16 of the float's (15 mantissa bits, rounded) over the
     whole depth range, the tilt within 2^-6 of the value (5 mantissa bits) over [2^-4, 2^4) and clamped to

@@ -235,19 +235,52 @@ def mip_shapes(shape: LaunchShape, levels: int) -> list[LaunchShape]:
                         shape.lanes) for m in range(levels + 1)]
 
 
-def mip_layout(shape: LaunchShape, levels: int) -> np.ndarray:
-    """The kernel's ``mip_layout``: per level 0..``levels``, its base texel in the chain buffer and its row
-    pitch (int32, ``2 (levels + 1)``); levels follow each other in the buffer."""
-    table, base = [], 0
-    for level in mip_shapes(shape, levels):
-        table += [base, level.pitch]
-        base += level.padded_pixels
-    return np.array(table, dtype=np.int32)
+@dataclass(frozen=True)
+class ChainLayout:
+    """Where the surfel chain's levels lie in one buffer (kernels/ibao.cl, "The surfel mip chain").
+
+    Level 0 is the frame's image (its pitch, ``base_pitch``); levels 1..L follow from texel ``coarse_base``
+    as a stack of rows ``coarse_pitch`` texels long, level m from stack row ``coarse_rows - (coarse_rows >>
+    (m - 1))``: ``coarse_rows = 2 R1`` with ``R1`` level 1's rows rounded up to a multiple of 2^(L-1), so
+    that level m has ``R1 / 2^(m-1)`` rows -- what a sample's level needs to find its texel without a
+    table.  ``spare_rows`` more rows take the padding rows the last level's work-groups store.
+    """
+
+    base_pitch: int
+    coarse_base: int
+    coarse_pitch: int
+    coarse_rows: int
+    spare_rows: int
+
+    def level(self, m: int) -> tuple[int, int]:
+        """(first texel, row pitch) of level ``m``."""
+        if m == 0:
+            return 0, self.base_pitch
+        return self.coarse_base + (self.coarse_rows - (self.coarse_rows >> (m - 1))) * self.coarse_pitch, self.coarse_pitch
+
+    @property
+    def texels(self) -> int:
+        """Texels of the whole buffer."""
+        return self.coarse_base + (self.coarse_rows + self.spare_rows) * self.coarse_pitch
+
+    def kernel_args(self) -> tuple:
+        """The sampling kernel's arguments that locate levels 1..L."""
+        return np.int32(self.coarse_base), np.int32(self.coarse_pitch), np.int32(self.coarse_rows)
+
+
+def chain_layout(shape: LaunchShape, levels: int) -> ChainLayout:
+    """The layout of the surfel chain with levels 1..``levels`` of a ``shape`` frame (none: the surfels alone)."""
+    if levels == 0:
+        return ChainLayout(shape.pitch, shape.padded_pixels, shape.pitch, 0, 0)
+    level_1 = mip_shapes(shape, 1)[1]
+    step = 2 ** (levels - 1)
+    rows_1 = -(-level_1.height // step) * step
+    return ChainLayout(shape.pitch, shape.padded_pixels, level_1.pitch, 2 * rows_1, shape.group_rows)
 
 
 def chain_texels(shape: LaunchShape, levels: int) -> int:
     """Texels of the surfel buffer with its mip levels 1..``levels``."""
-    return sum(level.padded_pixels for level in mip_shapes(shape, levels))
+    return chain_layout(shape, levels).texels
 
 
 #: Trace slots per work-item of ``ibao_surfels`` (its depth and normal) and of each
@@ -267,12 +300,14 @@ def surfel_buffer(frame: DeviceFrame, params: IBAOParams, tag: str = "ibao:surfe
 
 
 def enqueue_surfels(frame: DeviceFrame, params: IBAOParams, surfels, *, trace=None, wait_for=None,
-                    events: list | None = None):
+                    events: list | None = None, up_to: int | None = None):
     """Enqueue ``ibao_surfels`` -- each texel's (depth, world area per pixel) into ``surfels`` -- then the
     levels of the mip chain (:func:`enqueue_surfel_mip`); returns the last event.
 
     ``surfels`` holds the chain (:func:`surfel_buffer`); ``trace`` records ``ibao_surfels`` only.  It is
     built in the same program as the ``ibao`` kernel of ``params``.  ``events``: as :func:`enqueue_ibao`'s.
+    ``up_to``: build levels 1..``up_to`` only (default all of ``params.mip_levels``; each where the whole
+    chain places it).
     """
     needed = chain_texels(frame.shape, params.mip_levels) * params.surfel_bytes
     if surfels.size < needed:
@@ -283,7 +318,7 @@ def enqueue_surfels(frame: DeviceFrame, params: IBAOParams, surfels, *, trace=No
                         defines=params.defines(), trace=trace, trace_stride=SURFELS_TRACE_STRIDE, wait_for=wait_for)
     if events is not None:
         events.append(last)
-    for level in range(1, params.mip_levels + 1):
+    for level in range(1, (params.mip_levels if up_to is None else up_to) + 1):
         last = enqueue_surfel_mip(frame, params, surfels, level, wait_for=[last])
         if events is not None:
             events.append(last)
@@ -295,15 +330,16 @@ def enqueue_surfel_mip(frame: DeviceFrame, params: IBAOParams, chain, level: int
     if not 1 <= level <= params.mip_levels:
         raise ValueError(f"level must lie in [1, {params.mip_levels}], got {level!r}")
     shapes = mip_shapes(frame.shape, level)
-    layout = mip_layout(frame.shape, level)
+    layout = chain_layout(frame.shape, params.mip_levels)
     src, dst = shapes[level - 1], shapes[level]
+    (src_base, src_pitch), (dst_base, dst_pitch) = layout.level(level - 1), layout.level(level)
     # Traced, over the frame's grid: the trace's items are then pixels of one geometry, as the replay models them.
     ndrange = frame.ndrange("ibao") if trace is not None else dst.ndrange(frame.lanes("ibao"))
     return frame.launch(
         "ibao", "ibao.cl", "ibao_surfel_mip", chain,
-        np.int32(layout[2 * level - 2]), np.int32(src.width), np.int32(src.height), np.int32(src.pitch),
-        np.int32(level - 1), np.int32(layout[2 * level]), np.int32(dst.width), np.int32(dst.height),
-        np.int32(dst.pitch), defines=params.defines(), trace=trace, trace_stride=MIP_TRACE_STRIDE, ndrange=ndrange,
+        np.int32(src_base), np.int32(src.width), np.int32(src.height), np.int32(src_pitch),
+        np.int32(level - 1), np.int32(dst_base), np.int32(dst.width), np.int32(dst.height),
+        np.int32(dst_pitch), defines=params.defines(), trace=trace, trace_stride=MIP_TRACE_STRIDE, ndrange=ndrange,
         wait_for=wait_for,
     )
 
@@ -396,14 +432,13 @@ def enqueue_ibao(frame: DeviceFrame, params: IBAOParams, out, *, surfels=None, t
         group_w, group_h = frame.ndrange("ibao")[1]
         defines.update(IBAO_LOCAL_TILE=apron, GROUP_W=group_w, GROUP_H=group_h)
     pattern = rt.constant(f"ibao:pattern:{params.pattern}", params.pattern_table())
-    layout = mip_layout(frame.shape, params.mip_levels)
-    levels = rt.constant("ibao:mip-layout", layout)
+    levels = chain_layout(frame.shape, params.mip_levels).kernel_args() if params.mip_levels else ()
     filtered = params.filtered and deinterleave
     raw = rt.buffer("ibao:raw", frame.shape.padded_pixels * 4) if filtered else out
     power_whole, power_eighths = params.power_parts
     sampled = frame.launch(
         "ibao", "ibao.cl", "ibao",
-        surfels, frame.normals, raw, pattern, levels, *frame.camera_args(),
+        surfels, frame.normals, raw, pattern, *levels, *frame.camera_args(),
         np.float32(params.radius), np.float32(params.max_radius_px),
         np.float32(params.bias), np.float32(params.strength), np.float32(params.gain),
         np.int32(power_whole), np.int32(power_eighths),

@@ -32,8 +32,8 @@ from .gtao import GTAOParams, enqueue_gtao, enqueue_gtao_method, gtao, gtao_trac
 from .hbao import HBAOParams, enqueue_hbao, enqueue_hbao_method, hbao, hbao_trace_stride
 from .ssrt import SSRTParams, enqueue_ssrt, enqueue_ssrt_method, ssrt, ssrt_trace_stride
 from .ibao import (DEINTERLEAVE_AXES, DEINTERLEAVE_TRACE_STRIDE, MAX_MIP_LEVELS, MIP_TRACE_STRIDE,
-                   SURFELS_TRACE_STRIDE, IBAOParams, enqueue_deinterleave_pass, enqueue_ibao, enqueue_ibao_method,
-                   enqueue_surfel_mip, enqueue_surfels, ibao, ibao_trace_stride, mip_layout, mip_shapes,
+                   SURFELS_TRACE_STRIDE, IBAOParams, chain_layout, enqueue_deinterleave_pass, enqueue_ibao,
+                   enqueue_ibao_method, enqueue_surfel_mip, enqueue_surfels, ibao, ibao_trace_stride, mip_shapes,
                    surfel_buffer)
 from .pipeline import Enqueue, keywords_of
 from .ssao import SSAOParams, enqueue_ssao, enqueue_ssao_method, ssao, ssao_trace_stride
@@ -332,7 +332,7 @@ def _ibao_mip_params(keywords: dict) -> MipPass:
 def _levels_below_ready(frame: DeviceFrame, p: MipPass, ao):
     """The chain buffer with the levels below ``p.level`` filled: the pass's input."""
     surfels = surfel_buffer(frame, p.params, "kernel:ibao-mip:surfels")
-    return surfels, [enqueue_surfels(frame, replace(p.params, mip_levels=p.level - 1), surfels)]
+    return surfels, [enqueue_surfels(frame, p.params, surfels, up_to=p.level - 1)]
 
 
 def _ibao_passes(params: IBAOParams) -> list:
@@ -349,9 +349,9 @@ def _mip_level(frame: DeviceFrame, p: MipPass, chain, out, trace, wait_for):
     rt = frame.runtime
     cleared = rt.fill_zeros(out, wait_for=[built])
     texel = p.params.surfel_bytes
-    return rt.copy_rows(chain, out, rows=level.height, row_bytes=level.width * texel,
-                        src_offset=int(mip_layout(frame.shape, p.level)[2 * p.level]) * texel,
-                        src_pitch=level.pitch * texel, dst_pitch=frame.shape.pitch * texel, wait_for=[cleared])
+    base, pitch = chain_layout(frame.shape, p.params.mip_levels).level(p.level)
+    return rt.copy_rows(chain, out, rows=level.height, row_bytes=level.width * texel, src_offset=base * texel,
+                        src_pitch=pitch * texel, dst_pitch=frame.shape.pitch * texel, wait_for=[cleared])
 
 
 def _ibao_kernel(tile: bool) -> Kernel:
