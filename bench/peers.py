@@ -67,9 +67,10 @@ MIN_VIEW_COSINE, FADE_WIDTH = 0.2, 0.05
 #: The paper's variant of IBAO as ibao_cl.ibao's keywords (radius and samples free): the library's defaults until
 #: da09283.
 PEER_PARAMS = {"max_radius_px": 32.0, "bias": 0.05, "strength": 1.0,
-               "form_factor": "bunnell", "pattern": "fixed", "power": 1.0, "mip_levels": 0}
-#: The interleaved IBAO without the surfel mip chain: the library's defaults before the chain (a 128-pixel cap).
-INTERLEAVED_PARAMS = {"max_radius_px": 128.0, "mip_levels": 0}
+               "form_factor": "bunnell", "pattern": "fixed", "power": 1.0, "mip_levels": 0, "surfel_format": "float"}
+#: The interleaved IBAO without the surfel mip chain: the library's defaults before the chain (a 128-pixel cap,
+#: 8-byte surfels).
+INTERLEAVED_PARAMS = {"max_radius_px": 128.0, "mip_levels": 0, "surfel_format": "float"}
 #: The variants that ``python bench/peers.py`` measures: the interleaved estimator of the defaults, and the paper's.
 VARIANTS = {"interleaved": INTERLEAVED_PARAMS, "paper": PEER_PARAMS}
 #: Rows per block of the NumPy peer: 1280 x 16 float32 = 80 KiB per array, a few dozen arrays in the L2 cache;
@@ -84,11 +85,11 @@ PAD = len(DEINTERLEAVE_TAPS) // 2
 def peer_params(**keywords):
     """ibao_cl.ibao's keywords (its defaults where absent), checked by the library: the IBAO a peer computes.
 
-    The peers implement no surfel mip chain and the pinhole camera only.
+    The peers implement no surfel mip chain, 8-byte surfels and the pinhole camera only.
     """
     params = IBAOParams.check(**keywords)
-    if params.mip_levels:
-        raise ValueError("the peers implement mip_levels=0 only")
+    if params.mip_levels or params.surfel_format != "float":
+        raise ValueError("the peers implement mip_levels=0 and surfel_format='float' only")
     return params
 
 

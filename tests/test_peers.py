@@ -70,7 +70,8 @@ def test_numba_peer_matches_library(scene, variant, case):
 def test_peers_take_the_library_defaults_but_the_mip_chain():
     from dataclasses import replace
 
-    assert peers.peer_params(mip_levels=0) == replace(IBAOParams.check(), mip_levels=0)
+    assert peers.peer_params(mip_levels=0, surfel_format="float") == replace(IBAOParams.check(), mip_levels=0,
+                                                                             surfel_format="float")
     assert peers.peer_params(**peers.PEER_PARAMS).pattern == "fixed"
 
 
@@ -86,7 +87,7 @@ def test_peers_refuse_orthographic_cameras(peer):
 
 
 @pytest.mark.parametrize("peer", _peers(), ids=lambda peer: peer.__name__)
-@pytest.mark.parametrize("keywords", [{"mip_levels": 3}, {}])
+@pytest.mark.parametrize("keywords", [{"mip_levels": 3, "surfel_format": "float"}, {"mip_levels": 0}, {}])
 def test_peers_refuse_what_they_do_not_implement(peer, keywords):
     with pytest.raises(ValueError, match="the peers implement"):
         peer(np.ones((8, 8), np.float32), CAMERA, np.zeros((8, 8, 3), np.float32), **keywords)

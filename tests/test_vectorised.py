@@ -34,13 +34,34 @@ ibao_cl.vbao(depth, camera, normals=normals, device="pocl")  # vbao
 """
 
 
+#: IBAO with its 8-byte surfels (the paper's variant's texel), whose gathers are float2 pairs.
+RUN_FLOAT_SURFELS = """
+import numpy as np, ibao_cl
+camera = ibao_cl.Camera.from_fov(64, 48, 60.0)
+depth = np.random.default_rng(0).uniform(2.0, 5.0, (48, 64)).astype(np.float32)
+normals = np.dstack([np.zeros_like(depth), np.zeros_like(depth), np.ones_like(depth)])
+ibao_cl.ibao(depth, camera, normals=normals, device="pocl", surfel_format="float")
+"""
+
+
+def _builds(tmp_path_factory, name: str, script: str):
+    """A fresh PoCL kernel cache holding only the vector builds that ``script`` makes."""
+    folder = tmp_path_factory.mktemp(name)
+    env = {**os.environ, "POCL_CACHE_DIR": str(folder), "IBAO_CL_DEVICE": "pocl"}
+    subprocess.run([sys.executable, "-c", script], env=env, check=True, timeout=300)
+    return folder
+
+
 @pytest.fixture(scope="module")
 def cache(tmp_path_factory):
-    """A fresh PoCL kernel cache holding only the default (vector) builds of every kernel."""
-    folder = tmp_path_factory.mktemp("pocl-vector-builds")
-    env = {**os.environ, "POCL_CACHE_DIR": str(folder), "IBAO_CL_DEVICE": "pocl"}
-    subprocess.run([sys.executable, "-c", RUN_KERNELS], env=env, check=True, timeout=300)
-    return folder
+    """The default (vector) builds of every kernel."""
+    return _builds(tmp_path_factory, "pocl-vector-builds", RUN_KERNELS)
+
+
+@pytest.fixture(scope="module")
+def float_surfel_cache(tmp_path_factory):
+    """IBAO's vector builds with 8-byte surfels."""
+    return _builds(tmp_path_factory, "pocl-float-surfel-builds", RUN_FLOAT_SURFELS)
 
 
 @pytest.mark.parametrize("kernel", KERNELS)
@@ -63,11 +84,12 @@ def _host_flags() -> set:
         return set()
 
 
-#: Kernels whose sampling loops gather per lane, and the vgather forms their builds use (common.h): on
-#: AVX-512 every gather; on AVX2 the float2 gathers only (IBAO's surfels; its 4-byte gathers measured slower).
+#: Kernels whose sampling loops gather per lane, and the vgather forms their default builds use (common.h): on
+#: AVX-512 every gather (IBAO's 4-byte packed surfels as vgatherdps); on AVX2 the float2 gathers only, which
+#: no default build has since IBAO's surfels are 4 bytes (4-byte vgatherdps measured slower there).
 AVX512 = "avx512f" in _host_flags()
-GATHERING = ({"ssao": ("vgatherdps",), "ibao": ("vgatherdpd",), "hbao": ("vgatherdps",), "gtao": ("vgatherdps",),
-              "vbao": ("vgatherdps",)} if AVX512 else {"ibao": ("vgatherdpd",)})
+GATHERING = ({"ssao": ("vgatherdps",), "ibao": ("vgatherdps",), "hbao": ("vgatherdps",), "gtao": ("vgatherdps",),
+              "vbao": ("vgatherdps",)} if AVX512 else {})
 #: The lane counts whose builds gather in hardware: 16 on AVX-512 hosts, 8 and 16 on AVX2 hosts.
 HARDWARE_GATHER_LANES = (16,) if AVX512 else (8, 16) if "avx2" in _host_flags() else ()
 
@@ -87,3 +109,20 @@ def test_vector_builds_gather_in_hardware(cache, kernel):
                               text=True, check=True).stdout
         for instruction in GATHERING[kernel]:
             assert re.search(rf"\b{instruction}\b", code), f"{library}: no {instruction}"
+
+
+@pytest.mark.skipif(not HARDWARE_GATHER_LANES, reason="hardware gathers are built on AVX-512 and AVX2 hosts only")
+def test_8_byte_surfels_gather_pairs_in_hardware(float_surfel_cache):
+    """IBAO with 8-byte surfels gathers each sample's (depth, area) pair as one double: vgatherdpd, on AVX-512
+    and on AVX2 (GATHER_PAIR)."""
+    import ibao_cl
+
+    lanes = ibao_cl.get_runtime("pocl").kernel_lanes("ibao")
+    if lanes not in HARDWARE_GATHER_LANES:
+        pytest.skip(f"ibao runs {lanes} lanes on this device, which gather lane by lane")
+    libraries = list(float_surfel_cache.rglob("ibao.so"))
+    assert libraries, "no compiled ibao.so"
+    for library in libraries:
+        code = subprocess.run(["objdump", "-d", "--no-show-raw-insn", str(library)], capture_output=True,
+                              text=True, check=True).stdout
+        assert re.search(r"\bvgatherdpd\b", code), f"{library}: no vgatherdpd"
