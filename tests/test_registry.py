@@ -39,6 +39,18 @@ def test_the_public_function_takes_exactly_the_registry_keywords_with_the_checks
 
 
 @pytest.mark.parametrize("name", methods.METHODS)
+def test_the_public_function_documents_every_argument_once(name):
+    """Every argument of the public function has one numpydoc entry, shared ones filled in (ibao_cl._docs)."""
+    function = methods.METHODS[name].function
+    doc = inspect.getdoc(function)
+    assert "{{" not in doc, f"{name}: an unfilled shared parameter"
+    section = doc.split("Parameters\n----------\n", 1)[1].split("\n\nReturns", 1)[0]
+    entries = [line.split(" :")[0] for line in section.splitlines() if line and not line.startswith(" ")]
+    documented = [n.strip() for entry in entries for n in entry.split(",")]
+    assert sorted(documented) == sorted(inspect.signature(function).parameters), name
+
+
+@pytest.mark.parametrize("name", methods.METHODS)
 def test_the_public_function_runs_the_registry_passes_with_the_registry_checks(name, monkeypatch):
     m = methods.METHODS[name]
     keywords = {k: v for k, v in OTHER_VALUES.items() if k in m.keywords}

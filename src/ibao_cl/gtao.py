@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._docs import shared_parameters
 from . import _checks
 from .bilateral import DEPTH_TOLERANCE as BLUR_DEPTH_TOLERANCE, RADIUS as BLUR_RADIUS
 from .bilateral import Filtered, enqueue_filtered
@@ -189,6 +190,7 @@ def enqueue_gtao_method(frame: DeviceFrame, params: Filtered, out) -> list:
     return enqueue_filtered(enqueue_gtao, frame, params, out, tag="gtao")
 
 
+@shared_parameters
 def gtao(
     depth: np.ndarray,
     camera: Camera,
@@ -221,17 +223,9 @@ def gtao(
 
     Parameters
     ----------
-    depth : (H, W) array_like
-        Linear view depth ``-z_view`` in world units; ``inf``, ``NaN`` or
-        ``<= 0`` mark pixels without a surface (their AO is 1, and they
-        never occlude).
-    camera : Camera
-        Intrinsics matching ``depth`` (perspective or orthographic).
-    normals : (H, W, 3) array_like, optional
-        View-space normals, normalised and turned toward the camera on the
-        device; reconstructed from depth when omitted.  A normal that is zero
-        or not finite faces the camera (G-buffers hold zeros where nothing
-        was hit): it is not an error.
+    {{depth}}
+    {{camera}}
+    {{normals}}
     radius : float
         AO radius R in world units: the slices reach ``R fx / d`` by
         ``R fy / d`` pixels and samples farther than R from the pixel do not
@@ -256,21 +250,14 @@ def gtao(
         power, 2.2 there; 1 leaves the estimate of A unchanged).  Sparse
         steps miss the highest occluder within R, so the raw estimate is
         bright; 1.3 measured best.
-    blur : bool
-        Apply the bilateral filter; ``False`` returns the raw, noisy pass.
-    blur_radius : int
-        Half-width of the filter window in pixels (2 = 5x5, covering the 4x4 tile).
-    depth_tolerance : float
-        Relative depth step (unitless) at which the filter's weight reaches zero.
+    {{blur}}
+    {{blur_radius}}
+    {{depth_tolerance}}
     tile : {1, 2, 4, 8}
         Side of the noise tile in pixels (slice turns and step jitter in Bayer
         order; 1 turns no slice).
-    device : str, pyopencl.Device or Runtime, optional
-        OpenCL device by name substring (``$IBAO_CL_DEVICE``; default: a GPU,
-        else PoCL's CPU device).
-    guard : (int, int)
-        ``(gy, gx)``: the outer rows and columns sampled as occluders but not
-        returned, a guard band (see :func:`ibao_cl.ssao`).
+    {{device}}
+    {{guard}}
 
     Returns
     -------

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._docs import shared_parameters
 from . import _checks
 from .bilateral import DEPTH_TOLERANCE as BLUR_DEPTH_TOLERANCE, RADIUS as BLUR_RADIUS
 from .bilateral import Filtered, enqueue_filtered
@@ -146,6 +147,7 @@ def enqueue_hbao_method(frame: DeviceFrame, params: Filtered, out) -> list:
     return enqueue_filtered(enqueue_hbao, frame, params, out, tag="hbao")
 
 
+@shared_parameters
 def hbao(
     depth: np.ndarray,
     camera: Camera,
@@ -180,17 +182,9 @@ def hbao(
 
     Parameters
     ----------
-    depth : (H, W) array_like
-        Linear view depth ``-z_view`` in world units; ``inf``, ``NaN`` or
-        ``<= 0`` mark pixels without a surface (their AO is 1; they never
-        occlude).
-    camera : Camera
-        Intrinsics matching ``depth`` (perspective or orthographic).
-    normals : (H, W, 3) array_like, optional
-        View-space normals, normalised and turned toward the camera on the
-        device; reconstructed from depth when omitted.  A normal that is zero
-        or not finite faces the camera (G-buffers hold zeros where nothing
-        was hit): it is not an error.
+    {{depth}}
+    {{camera}}
+    {{normals}}
     radius : float
         AO radius R in world units, 1e-6 to 1e8: occluders farther than R do
         not count; the march covers ``R * fy / d`` pixels.
@@ -223,22 +217,15 @@ def hbao(
         pass, before the filter (which measured better than after it).
         1 leaves A unchanged; the default 1.375 was tuned with ``strength``
         (docs/TUNING.md, "Final power for SSAO and HBAO").
-    blur : bool
-        Apply the bilateral filter; ``False`` returns the raw, noisy pass.
-    blur_radius : int
-        Half-width of the filter window in pixels (2 = 5x5, covering the 4x4 tile).
-    depth_tolerance : float
-        Relative depth step (unitless) at which the filter's weight reaches zero.
+    {{blur}}
+    {{blur_radius}}
+    {{depth_tolerance}}
     tile : int
         Side of the noise tile in pixels (rotation and jitter per pixel).
     seed : int
         Seed of the noise tile (output is deterministic).
-    device : str, pyopencl.Device or Runtime, optional
-        OpenCL device by name substring (``$IBAO_CL_DEVICE``; default: a GPU,
-        else PoCL's CPU device).
-    guard : (int, int)
-        ``(gy, gx)``: the outer rows and columns sampled as occluders but not
-        returned, a guard band (see :func:`ibao_cl.ssao`).
+    {{device}}
+    {{guard}}
 
     Returns
     -------

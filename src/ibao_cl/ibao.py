@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._docs import shared_parameters
 from . import _checks
 from .camera import Camera
 from .errors import InputError, ResourceError
@@ -487,6 +488,7 @@ def enqueue_ibao_method(frame: DeviceFrame, params: IBAOParams, out) -> list:
     return events
 
 
+@shared_parameters
 def ibao(
     depth: np.ndarray,
     camera: Camera,
@@ -521,19 +523,9 @@ def ibao(
 
     Parameters
     ----------
-    depth : (H, W) array_like
-        Linear view depth ``-z_view`` in world units, float; depths of
-        surfaces within [1e-4, 1e6] (README, "Numeric range"); ``inf``,
-        ``NaN`` or ``<= 0`` mark pixels without a surface (their AO is 1).
-        Integer maps are refused: convert them with
-        ``depth.astype(np.float32) * metres_per_unit``.
-    camera : Camera
-        Intrinsics matching ``depth`` (perspective or orthographic).
-    normals : (H, W, 3) array_like, optional
-        View-space normals, normalised and turned toward the camera on the
-        device; reconstructed from depth when omitted.  A normal that is zero
-        or not finite faces the camera (G-buffers hold zeros where nothing
-        was hit): it is not an error.
+    {{depth}}
+    {{camera}}
+    {{normals}}
     radius : float
         AO radius R in world units: the region is ``R * fy / d`` pixels and
         occluders fade out at distance R (section V; docs/CONVENTIONS.md, section 2);
@@ -598,12 +590,8 @@ def ibao(
         with 5 mantissa bits (relative error at most 2^-6): half the bytes
         the surfel passes write and the samples read (kernels/ibao.cl, "The
         surfel texel"; its error against ``"float"``: docs/TUNING.md, "Packed surfels").
-    device : str, pyopencl.Device or Runtime, optional
-        OpenCL device by name substring (``$IBAO_CL_DEVICE``; default: a GPU,
-        else PoCL's CPU device).
-    guard : (int, int)
-        ``(gy, gx)``: the outer rows and columns sampled as occluders but not
-        returned, a guard band (see :func:`ibao_cl.ssao`).
+    {{device}}
+    {{guard}}
 
     Returns
     -------

@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._docs import shared_parameters
 from . import _checks
 from .bilateral import DEPTH_TOLERANCE as BLUR_DEPTH_TOLERANCE, RADIUS as BLUR_RADIUS
 from .bilateral import Filtered, enqueue_filtered
@@ -135,6 +136,7 @@ def enqueue_ssao_method(frame: DeviceFrame, params: Filtered, out) -> list:
     return enqueue_filtered(enqueue_ssao, frame, params, out, tag="ssao")
 
 
+@shared_parameters
 def ssao(
     depth: np.ndarray,
     camera: Camera,
@@ -163,19 +165,9 @@ def ssao(
 
     Parameters
     ----------
-    depth : (H, W) array_like
-        Linear view depth ``-z_view`` in world units, float; depths of
-        surfaces within [1e-4, 1e6] (README, "Numeric range"); ``inf``,
-        ``NaN`` or ``<= 0`` mark pixels without a surface (their AO is 1).
-        Integer maps are refused: convert them with
-        ``depth.astype(np.float32) * metres_per_unit``.
-    camera : Camera
-        Intrinsics matching ``depth`` (perspective or orthographic).
-    normals : (H, W, 3) array_like, optional
-        View-space normals, normalised and turned toward the camera on the
-        device; reconstructed from depth when omitted.  A normal that is zero
-        or not finite faces the camera (G-buffers hold zeros where nothing
-        was hit): it is not an error.
+    {{depth}}
+    {{camera}}
+    {{normals}}
     radius : float
         AO radius R in world units: the hemisphere the samples fill
         (projected, ``R * fy / d`` pixels); 1e-6 to 1e8.
@@ -199,28 +191,15 @@ def ssao(
         pixel and measured as well as after it.  1 leaves A unchanged;
         the default 3.25 was tuned with ``intensity`` (docs/TUNING.md,
         "Final power for SSAO and HBAO").
-    blur : bool
-        Apply the bilateral filter (:func:`ibao_cl.bilateral`); ``False``
-        returns the raw, noisy pass.
-    blur_radius : int
-        Half-width of the filter window in pixels (2 = 5x5, covering the 4x4 tile).
-    depth_tolerance : float
-        Relative depth step (unitless) at which the filter's weight reaches
-        zero; 1e-6 to 1e6.
+    {{blur}}
+    {{blur_radius}}
+    {{depth_tolerance}}
     tile : int
         Side of the rotation tile in pixels (section IV: randomized sampling).
     seed : int
         Seed of the sample kernel and the rotation tile (output is deterministic).
-    device : str, pyopencl.Device or Runtime, optional
-        OpenCL device by name substring (``$IBAO_CL_DEVICE``; default: a GPU,
-        else PoCL's CPU device).
-    guard : (int, int)
-        ``(gy, gx)``: the outer ``gy`` rows and ``gx`` columns of the input
-        are sampled as occluders but not returned -- a guard band that gives
-        the pixels near the edges the occluders just outside the view.  The
-        result is ``(H - 2 gy, W - 2 gx)``, the inner crop of the full
-        image bit for bit (:func:`ibao_cl.Camera.with_guard_band` makes the
-        wider camera).
+    {{device}}
+    {{guard}}
 
     Returns
     -------

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._docs import shared_parameters
 from . import _checks
 from .camera import Camera
 from .frame import DeviceFrame
@@ -106,6 +107,7 @@ def enqueue_ssrt_method(frame: DeviceFrame, params: SSRTParams, out) -> list:
     return [enqueue_ssrt(frame, params, out)]
 
 
+@shared_parameters
 def ssrt(
     depth,
     camera: Camera,
@@ -134,11 +136,8 @@ def ssrt(
 
     Parameters
     ----------
-    depth : (H, W) array_like
-        Linear view depth ``-z_view`` in world units, float; ``inf``, ``NaN``
-        or ``<= 0`` mark pixels without a surface (their AO is 1).
-    camera : Camera
-        Intrinsics matching ``depth`` (perspective or orthographic).
+    {{depth}}
+    {{camera}}
     radius : float
         AO radius R in world units: how far each ray is marched; 1e-6 to 1e8.
     rays : int
@@ -149,21 +148,13 @@ def ssrt(
     thickness : float, optional
         How deep every surface is behind what the depth buffer shows, world
         units along the line of sight; default half the radius.
-    normals : (H, W, 3) array_like, optional
-        View-space normals, normalised and turned toward the camera on the
-        device; reconstructed from depth when omitted.  A normal that is zero
-        or not finite faces the camera (G-buffers hold zeros where nothing
-        was hit): it is not an error.
+    {{normals}}
     tile : int
         Side of the noise tile of ray turns and step jitter, pixels.
     seed : int
         Seed of the noise tile (output is deterministic).
-    device : str, pyopencl.Device or Runtime, optional
-        OpenCL device by name substring (``$IBAO_CL_DEVICE``; default: a GPU,
-        else PoCL's CPU device).
-    guard : (int, int)
-        ``(gy, gx)``: the outer rows and columns sampled but not returned
-        (see :func:`ibao_cl.ssao`).
+    {{device}}
+    {{guard}}
 
     Returns
     -------

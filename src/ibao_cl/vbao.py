@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ._docs import shared_parameters
 from . import _checks
 from .bilateral import DEPTH_TOLERANCE as BLUR_DEPTH_TOLERANCE, RADIUS as BLUR_RADIUS
 from .bilateral import Filtered, enqueue_filtered
@@ -79,6 +80,7 @@ def enqueue_vbao_method(frame: DeviceFrame, params: Filtered, out) -> list:
     return enqueue_filtered(enqueue_vbao, frame, params, out, tag="vbao")
 
 
+@shared_parameters
 def vbao(
     depth: np.ndarray,
     camera: Camera,
@@ -115,17 +117,9 @@ def vbao(
 
     Parameters
     ----------
-    depth : (H, W) array_like
-        Linear view depth ``-z_view`` in world units; ``inf``, ``NaN`` or
-        ``<= 0`` mark pixels without a surface (their AO is 1, and they
-        never occlude).
-    camera : Camera
-        Intrinsics matching ``depth`` (perspective or orthographic).
-    normals : (H, W, 3) array_like, optional
-        View-space normals, normalised and turned toward the camera on the
-        device; reconstructed from depth when omitted.  A normal that is zero
-        or not finite faces the camera (G-buffers hold zeros where nothing
-        was hit): it is not an error.
+    {{depth}}
+    {{camera}}
+    {{normals}}
     radius : float
         AO radius R in world units (as :func:`ibao_cl.gtao`).
     samples : int
@@ -138,7 +132,7 @@ def vbao(
         poles thinner is closer to the truth).
     steps : int, optional
         Steps per side of each slice (divides ``samples / 2``); default as
-        :func:`ibao_cl.gtao` (16 samples: 4 slices x 2 steps).
+        :func:`ibao_cl.gtao` (16 samples: 1 slice x 8 steps).
     falloff : float
         Fraction of R, in (0, 1], over which a sample fades before R; a fading
         sample's front and back directions are both blended toward the tangent
@@ -146,15 +140,13 @@ def vbao(
     power : float
         Exponent of the final value, ``A ** power`` (1 leaves A unchanged;
         1.4 measured best).
-    blur, blur_radius, depth_tolerance :
-        The bilateral denoise pass, as :func:`ibao_cl.gtao`.
+    {{blur}}
+    {{blur_radius}}
+    {{depth_tolerance}}
     tile : {1, 2, 4, 8}
         Side of the noise tile in pixels.
-    device : str, pyopencl.Device or Runtime, optional
-        OpenCL device by name substring.
-    guard : (int, int)
-        ``(gy, gx)``: the outer rows and columns sampled as occluders but not
-        returned, a guard band (see :func:`ibao_cl.ssao`).
+    {{device}}
+    {{guard}}
 
     Returns
     -------
