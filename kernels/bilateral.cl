@@ -106,15 +106,15 @@ __kernel void bilateral(__global const float *ao_in,  /* raw accessibility, `pit
                 const int qy = l.i + dy;
                 const vint inside = surf & (qx >= 0) & (qx < width) & ALL_LANES((qy >= 0) & (qy < height));
                 const int tap = (dy + RADIUS) * WINDOW + dx + RADIUS;
-                const vint q_index = v_select(inside, qy * pitch + qx, l.index);
-                const vfloat d_q = LOAD_F_IF(inside, BUF_DEPTH, depth, q_index, qx, qy);
+                const vint q_index = qy * pitch + qx;
+                const vfloat d_q = LOAD_F_IF(inside, BUF_DEPTH, depth, q_index, l.index, qx, qy);
                 TRACE_FETCH_AT(OWN_READS + TAP_READS * tap, inside, BUF_DEPTH, qx, qy);
                 const vint use = inside & HAS_SURFACE(d_q);
-                const vfloat a_q = LOAD_F_IF(use, BUF_AO, ao_in, q_index, qx, qy);
+                const vfloat a_q = LOAD_F_IF(use, BUF_AO, ao_in, q_index, l.index, qx, qy);
                 TRACE_FETCH_AT(OWN_READS + TAP_READS * tap + 1, use, BUF_AO, qx, qy);
                 vfloat w = depth_weight(d_q, d, inv_tolerance, spatial[tap]);
 #if NORMAL_POWER > 0
-                w = w * normal_weight(n_p, oct_decode(LOAD_U_IF(use, BUF_NORMALS, normals, q_index, qx, qy)));
+                w = w * normal_weight(n_p, oct_decode(LOAD_U_IF(use, BUF_NORMALS, normals, q_index, l.index, qx, qy)));
                 TRACE_FETCH_AT(OWN_READS + TAP_READS * tap + 2, use, BUF_NORMALS, qx, qy);
 #endif
                 w = v_select(use, w, (vfloat)0.0f);

@@ -456,8 +456,9 @@ inline vuint oct_encode(vec3 n) {
  * normal of a pixel without a surface, every load of a work-item outside the
  * image (the padding rows and columns of a work-group, whose outputs nothing
  * reads) -- and reads as 0.  Lane vectors (CPUs, never traced) gather every
- * lane, branch-free: the caller points a skipping lane at its own texel (a
- * cached line) and discards the value. */
+ * lane, branch-free: a lane that skips reads the caller's `safe` index instead
+ * (its own texel: a cached line inside the image), and the caller discards
+ * the value. */
 #define BUF_DEPTH 0u
 #define BUF_NORMALS 1u
 #define BUF_AO 2u
@@ -476,24 +477,27 @@ inline vuint oct_encode(vec3 n) {
 #define PIXEL_IN_IMAGE(width, height) 1
 #endif
 
-/* LOAD_FIELD_IF(T, mask, buf, p, i, f, col, row): field f (.x, or nothing) of element i of p, the
- * texel (col, row) of buffer buf, where mask holds, else 0; LOAD_F_IF / LOAD_U_IF for float / uint
+/* LOAD_FIELD_IF(T, mask, buf, p, i, safe, f, col, row): field f (.x, or nothing) of element i of p,
+ * the texel (col, row) of buffer buf, where mask holds, else 0 (lane vectors: element `safe`, an
+ * index inside the buffer, whose value the caller discards); LOAD_F_IF / LOAD_U_IF for float / uint
  * images; LOAD_PAIR_IF reads both fields of a float2 texel (one load) into first and second. */
 #if LANES == 1
-#define LOAD_FIELD_IF(T, mask, buf, p, i, f, col, row) ((mask) ? (RECORD_LOAD(buf, col, row), (p)[i] f) : (T)(0))
-#define LOAD_PAIR_IF(mask, buf, p, i, col, row, first, second)                      \
-    do {                                                                            \
-        const float2 pair_ = LOAD_FIELD_IF(float2, mask, buf, p, i, , col, row);    \
-        first = pair_.x;                                                            \
-        second = pair_.y;                                                           \
+#define LOAD_FIELD_IF(T, mask, buf, p, i, safe, f, col, row) \
+    ((mask) ? (RECORD_LOAD(buf, col, row), (p)[i] f) : (T)(0))
+#define LOAD_PAIR_IF(mask, buf, p, i, safe, col, row, first, second)                      \
+    do {                                                                                  \
+        const float2 pair_ = LOAD_FIELD_IF(float2, mask, buf, p, i, safe, , col, row);    \
+        first = pair_.x;                                                                  \
+        second = pair_.y;                                                                 \
     } while (0)
-#define LOAD_F_IF(mask, buf, p, i, x, y) LOAD_FIELD_IF(vfloat, mask, buf, p, i, , x, y)
-#define LOAD_U_IF(mask, buf, p, i, x, y) LOAD_FIELD_IF(vuint, mask, buf, p, i, , x, y)
+#define LOAD_F_IF(mask, buf, p, i, safe, x, y) LOAD_FIELD_IF(vfloat, mask, buf, p, i, safe, , x, y)
+#define LOAD_U_IF(mask, buf, p, i, safe, x, y) LOAD_FIELD_IF(vuint, mask, buf, p, i, safe, , x, y)
 #else
-#define LOAD_FIELD_IF(T, mask, buf, p, i, f, col, row) GATHER(T, p, i, f)
-#define LOAD_PAIR_IF(mask, buf, p, i, col, row, first, second) GATHER_PAIR(p, i, first, second)
-#define LOAD_F_IF(mask, buf, p, i, x, y) GATHER_F(p, i)
-#define LOAD_U_IF(mask, buf, p, i, x, y) GATHER_U(p, i)
+#define LOAD_FIELD_IF(T, mask, buf, p, i, safe, f, col, row) GATHER(T, p, v_select(mask, i, safe), f)
+#define LOAD_PAIR_IF(mask, buf, p, i, safe, col, row, first, second) \
+    GATHER_PAIR(p, v_select(mask, i, safe), first, second)
+#define LOAD_F_IF(mask, buf, p, i, safe, x, y) GATHER_F(p, v_select(mask, i, safe))
+#define LOAD_U_IF(mask, buf, p, i, safe, x, y) GATHER_U(p, v_select(mask, i, safe))
 #endif
 
 /* With IBAO_TRACE each work-item writes the texel of every fetch it makes to the slot of
@@ -573,10 +577,10 @@ inline vuint oct_encode(vec3 n) {
     BEGIN_PIXEL();           \
     const Intrinsics cam = make_intrinsics(fx, fy, cx, cy)
 #define LOAD_PIXEL_DEPTH(p)                                                    \
-    const vfloat d_raw = LOAD_F_IF(live, BUF_DEPTH, p, l.index, l.j, l.i);     \
+    const vfloat d_raw = LOAD_F_IF(live, BUF_DEPTH, p, l.index, l.index, l.j, l.i);     \
     TRACE_FETCH_AT(0, live, BUF_DEPTH, l.j, l.i);                              \
     const vint surf = HAS_SURFACE(d_raw);                                      \
     const vfloat d = v_select(surf, d_raw, (vfloat)1.0f)
 #define LOAD_PIXEL_NORMAL(n, p)                                                        \
-    const vec3 n = oct_decode(LOAD_U_IF(surf, BUF_NORMALS, p, l.index, l.j, l.i));     \
+    const vec3 n = oct_decode(LOAD_U_IF(surf, BUF_NORMALS, p, l.index, l.index, l.j, l.i));     \
     TRACE_FETCH_AT(1, surf, BUF_NORMALS, l.j, l.i)

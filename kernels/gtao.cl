@@ -341,8 +341,7 @@ __kernel void AO_KERNEL(__global const float *depth,        /* linear view depth
                 const int sign = 1 - 2 * side;
                 const vint qx = l.j + sign * ox, qy = l.i + sign * oy;
                 const vint inside = surf & moved & (qx >= 0) & (qx < width) & (qy >= 0) & (qy < height);
-                const vint q_index = v_select(inside, qy, (vint)l.i) * pitch + v_select(inside, qx, l.j);
-                const vfloat d_q = LOAD_F_IF(inside, BUF_DEPTH, depth, q_index, qx, qy);
+                const vfloat d_q = LOAD_F_IF(inside, BUF_DEPTH, depth, qy * pitch + qx, l.index, qx, qy);
                 TRACE_FETCH_AT(2 + 2 * (k * NSTEPS + t) + side, inside, BUF_DEPTH, qx, qy);
                 const vint use = inside & HAS_SURFACE(d_q);
                 const vec3 q = unproject(cam, v_float(qx) + 0.5f, v_float(qy) + 0.5f, d_q);

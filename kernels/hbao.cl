@@ -203,8 +203,7 @@ __kernel void hbao(__global const float *depth,        /* linear view depth, `pi
             const vint qx = v_int(v_select(inside, qxf, (vfloat)0.0f));
             const vint qy = v_int(v_select(inside, qyf, (vfloat)0.0f));
             inside = inside & ((qx != l.j) | (qy != l.i));
-            const vint q_index = v_select(inside, qy * pitch + qx, l.index);
-            const vfloat d_q = LOAD_F_IF(inside, BUF_DEPTH, depth, q_index, qx, qy);
+            const vfloat d_q = LOAD_F_IF(inside, BUF_DEPTH, depth, qy * pitch + qx, l.index, qx, qy);
             TRACE_FETCH_AT(first_slot + s, inside, BUF_DEPTH, qx, qy);
             const vint use = inside & HAS_SURFACE(d_q);
 

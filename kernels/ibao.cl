@@ -203,23 +203,26 @@ inline vuint pack_surfel(const vint surf, const vfloat d, const vfloat t) {
 }
 #endif
 
-/* LOAD_SURFEL_IF(mask, buf, p, i, col, row, d, u): surfel i of p (texel (col, row) of buffer buf)
- * where mask holds, else 0: its depth d and its area u in units of SURFEL_AREA_UNIT (float texels:
+/* LOAD_SURFEL_IF(mask, buf, p, i, safe, col, row, d, u): surfel i of p (texel (col, row) of buffer
+ * buf) where mask holds, else 0 (or surfel `safe`: common.h's LOAD_FIELD_IF): its depth d and its
+ * area u in units of SURFEL_AREA_UNIT (float texels:
  * world area per pixel, unit 1; packed: unit_footprint(d) t, unit 1 / (fx fy)).
  * LOAD_SURFEL_DEPTH_IF: its depth alone. */
 #if IBAO_SURFEL == IBAO_SURFEL_FLOAT
-#define LOAD_SURFEL_IF(mask, buf, p, i, col, row, d, u) LOAD_PAIR_IF(mask, buf, p, i, col, row, d, u)
-#define LOAD_SURFEL_DEPTH_IF(mask, buf, p, i, col, row) LOAD_FIELD_IF(vfloat, mask, buf, p, i, .x, col, row)
+#define LOAD_SURFEL_IF(mask, buf, p, i, safe, col, row, d, u) LOAD_PAIR_IF(mask, buf, p, i, safe, col, row, d, u)
+#define LOAD_SURFEL_DEPTH_IF(mask, buf, p, i, safe, col, row) \
+    LOAD_FIELD_IF(vfloat, mask, buf, p, i, safe, .x, col, row)
 #define SURFEL_AREA_UNIT(cam) 1.0f
 #define SURFEL_FIELDS(s, d, u) ((d) = (s).x, (u) = (s).y)
 #else
-#define LOAD_SURFEL_IF(mask, buf, p, i, col, row, d, u)                 \
+#define LOAD_SURFEL_IF(mask, buf, p, i, safe, col, row, d, u)           \
     do {                                                                \
-        const vuint word_ = LOAD_U_IF(mask, buf, p, i, col, row);       \
+        const vuint word_ = LOAD_U_IF(mask, buf, p, i, safe, col, row); \
         d = packed_depth(word_);                                        \
         u = unit_footprint(d) * packed_tilt(word_);                     \
     } while (0)
-#define LOAD_SURFEL_DEPTH_IF(mask, buf, p, i, col, row) packed_depth(LOAD_U_IF(mask, buf, p, i, col, row))
+#define LOAD_SURFEL_DEPTH_IF(mask, buf, p, i, safe, col, row) \
+    packed_depth(LOAD_U_IF(mask, buf, p, i, safe, col, row))
 #define SURFEL_AREA_UNIT(cam) ((cam).inv_fx * (cam).inv_fy)
 #define SURFEL_FIELDS(s, d, u) ((d) = packed_depth(s), (u) = unit_footprint(d) * packed_tilt(s))
 #endif
@@ -257,9 +260,8 @@ __kernel void ibao_surfel_mip(__global surfel *chain, const int src_base, const 
         const vint cx = 2 * l.j + (c & 1);
         const int cy = 2 * l.i + (c >> 1);
         const vint inside = (cx < src_width) & ALL_LANES(live && cy < src_height);
-        const vint at = v_select(inside, cy * src_pitch + cx, (vint)0);
         vfloat d_c, a_c;
-        LOAD_SURFEL_IF(inside, BUF_MIP(src_level), src, at, cx, cy, d_c, a_c);
+        LOAD_SURFEL_IF(inside, BUF_MIP(src_level), src, cy * src_pitch + cx, (vint)0, cx, cy, d_c, a_c);
         TRACE_FETCH_AT(c, inside, BUF_MIP(src_level), cx, cy);
         const vfloat a_used = v_select(inside, a_c, (vfloat)0.0f);
         area_sum = area_sum + a_used;
@@ -300,7 +302,7 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
                    TRACE_ARG) {
     BEGIN_CAMERA_PIXEL();
 
-    const vfloat d_raw = LOAD_SURFEL_DEPTH_IF(live, BUF_DEPTH, surfels, l.index, l.j, l.i);
+    const vfloat d_raw = LOAD_SURFEL_DEPTH_IF(live, BUF_DEPTH, surfels, l.index, l.index, l.j, l.i);
     TRACE_FETCH_AT(0, live, BUF_DEPTH, l.j, l.i);
     const vint surf = d_raw > 0.0f;
     const vfloat d = v_select(surf, d_raw, (vfloat)1.0f); /* finite arithmetic on empty lanes */
@@ -321,7 +323,7 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
         const int tx = tile_x0 + t % TILE_W, ty = tile_y0 + t / TILE_W;
         const int in_image = tx >= 0 && ty >= 0 && tx < width && ty < height;
         const int at = ty * pitch + tx;
-        tile[t] = LOAD_FIELD_IF(surfel, in_image, BUF_DEPTH, surfels, at, , tx, ty);
+        tile[t] = LOAD_FIELD_IF(surfel, in_image, BUF_DEPTH, surfels, at, at, , tx, ty);
         TRACE_FETCH_AT(2 + n, in_image, BUF_DEPTH, tx, ty);
         ++n;
     }
@@ -402,7 +404,7 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
             const surfel s_q = tile[inside ? (qy - tile_y0) * TILE_W + (qx - tile_x0) : 0];
             SURFEL_FIELDS(s_q, d_q, a_q);
         } else {
-            LOAD_SURFEL_IF(inside, BUF_MIP(level), surfels, level_index, lx, ly, d_q, a_q);
+            LOAD_SURFEL_IF(inside, BUF_MIP(level), surfels, level_index, l.index, lx, ly, d_q, a_q);
             TRACE_FETCH_AT(2 + TILE_LOADS + k, inside, BUF_MIP(level), lx, ly);
         }
 #elif IBAO_LOCAL_TILE
@@ -413,12 +415,12 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
         SURFEL_FIELDS(s_q, d_q, a_q);
 #else
 #if IBAO_MIP_LEVELS
-        const vint q_index = v_select(inside, level_index, l.index);
+        const vint q_index = level_index;
 #else
-        const vint q_index = v_select(inside, qy * pitch + qx, l.index);
+        const vint q_index = qy * pitch + qx;
 #endif
         vfloat d_q, a_q;
-        LOAD_SURFEL_IF(inside, BUF_MIP(level), surfels, q_index, lx, ly, d_q, a_q);
+        LOAD_SURFEL_IF(inside, BUF_MIP(level), surfels, q_index, l.index, lx, ly, d_q, a_q);
         TRACE_FETCH_AT(2 + k, inside, BUF_MIP(level), lx, ly);
 #endif
         const vint use = inside & (d_q > 0.0f);
@@ -504,13 +506,13 @@ typedef vfloat __attribute__((aligned(4))) vfloat_unaligned;
 #endif
 
 /* Tap t read texel by texel (edges; every tap with LANES = 1): q's depth where
- * inside, its AO where it has a surface as well; index q_index. */
-#define READ_TAP(t, inside, q_index, qx, qy, d_q, a_q)                                \
+ * inside, its AO where it has a surface as well; index q_index (lanes that skip: safe). */
+#define READ_TAP(t, inside, q_index, safe, qx, qy, d_q, a_q)                          \
     do {                                                                              \
-        d_q = LOAD_F_IF(inside, BUF_DEPTH, depth, q_index, qx, qy);                   \
+        d_q = LOAD_F_IF(inside, BUF_DEPTH, depth, q_index, safe, qx, qy);             \
         TRACE_FETCH_AT(1 + 2 * (t), inside, BUF_DEPTH, qx, qy);                       \
         const vint has_ = (inside) & HAS_SURFACE(d_q);                                \
-        a_q = LOAD_F_IF(has_, BUF_AO, ao_in, q_index, qx, qy);                        \
+        a_q = LOAD_F_IF(has_, BUF_AO, ao_in, q_index, safe, qx, qy);                  \
         TRACE_FETCH_AT(2 + 2 * (t), has_, BUF_AO, qx, qy);                            \
     } while (0)
 
@@ -537,7 +539,7 @@ __kernel void ibao_deinterleave_rows(__global const float *ao_in, __global const
         } else
 #endif
         {
-            READ_TAP(t, inside, v_select(inside, l.index + dx, l.index), qx, l.i, d_q, a_q);
+            READ_TAP(t, inside, l.index + dx, l.index, qx, l.i, d_q, a_q);
         }
         add_tap(t, inside, d_q, a_q, d, inv_tolerance, &weight_sum, &value_sum);
     }
@@ -563,7 +565,7 @@ __kernel void ibao_deinterleave_columns(__global const float *ao_in, __global co
         d_q = LOAD_ROW(depth, at + (int)get_global_id(0) * LANES);
         a_q = LOAD_ROW(ao_in, at + (int)get_global_id(0) * LANES);
 #else
-        READ_TAP(t, inside, at + l.j, l.j, qy, d_q, a_q);
+        READ_TAP(t, inside, at + l.j, at + l.j, l.j, qy, d_q, a_q);
 #endif
         add_tap(t, inside, d_q, a_q, d, inv_tolerance, &weight_sum, &value_sum);
     }

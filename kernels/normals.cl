@@ -74,13 +74,13 @@ __kernel void reconstruct_normals(__global const float *depth, /* linear view de
     /* Neighbours left, right, up (row i - 1) and down (row i + 1). */
     const vint has_left = surf & (l.j > 0), has_right = surf & (l.j < width - 1);
     const vint has_up = surf & ALL_LANES(l.i > 0), has_down = surf & ALL_LANES(l.i < height - 1);
-    const vfloat d_left = LOAD_F_IF(has_left, BUF_DEPTH, depth, v_select(has_left, l.index - 1, l.index), l.j - 1, l.i);
+    const vfloat d_left = LOAD_F_IF(has_left, BUF_DEPTH, depth, l.index - 1, l.index, l.j - 1, l.i);
     TRACE_FETCH_AT(1, has_left, BUF_DEPTH, l.j - 1, l.i);
-    const vfloat d_right = LOAD_F_IF(has_right, BUF_DEPTH, depth, v_select(has_right, l.index + 1, l.index), l.j + 1, l.i);
+    const vfloat d_right = LOAD_F_IF(has_right, BUF_DEPTH, depth, l.index + 1, l.index, l.j + 1, l.i);
     TRACE_FETCH_AT(2, has_right, BUF_DEPTH, l.j + 1, l.i);
-    const vfloat d_up = LOAD_F_IF(has_up, BUF_DEPTH, depth, v_select(has_up, l.index - pitch, l.index), l.j, l.i - 1);
+    const vfloat d_up = LOAD_F_IF(has_up, BUF_DEPTH, depth, l.index - pitch, l.index, l.j, l.i - 1);
     TRACE_FETCH_AT(3, has_up, BUF_DEPTH, l.j, l.i - 1);
-    const vfloat d_down = LOAD_F_IF(has_down, BUF_DEPTH, depth, v_select(has_down, l.index + pitch, l.index), l.j, l.i + 1);
+    const vfloat d_down = LOAD_F_IF(has_down, BUF_DEPTH, depth, l.index + pitch, l.index, l.j, l.i + 1);
     TRACE_FETCH_AT(4, has_down, BUF_DEPTH, l.j, l.i + 1);
     const vint ok_left = has_left & HAS_SURFACE(d_left), ok_right = has_right & HAS_SURFACE(d_right);
     const vint ok_up = has_up & HAS_SURFACE(d_up), ok_down = has_down & HAS_SURFACE(d_down);
@@ -110,11 +110,11 @@ __kernel void pack_normals(__global const float *depth,     /* linear view depth
     LOAD_PIXEL_DEPTH(depth);
     const vec3 p = pixel_point(cam, l, d);
     const vint at = l.i * 3 * pitch + 3 * l.j;
-    const vfloat nx = LOAD_F_IF(surf, BUF_NORMALS, given, at, l.j, l.i);
+    const vfloat nx = LOAD_F_IF(surf, BUF_NORMALS, given, at, at, l.j, l.i);
     TRACE_FETCH_AT(1, surf, BUF_NORMALS, l.j, l.i);
-    const vfloat ny = LOAD_F_IF(surf, BUF_NORMALS, given, at + 1, l.j, l.i);
+    const vfloat ny = LOAD_F_IF(surf, BUF_NORMALS, given, at + 1, at + 1, l.j, l.i);
     TRACE_FETCH_AT(2, surf, BUF_NORMALS, l.j, l.i);
-    const vfloat nz = LOAD_F_IF(surf, BUF_NORMALS, given, at + 2, l.j, l.i);
+    const vfloat nz = LOAD_F_IF(surf, BUF_NORMALS, given, at + 2, at + 2, l.j, l.i);
     TRACE_FETCH_AT(3, surf, BUF_NORMALS, l.j, l.i);
     const vec3 n = make_vec3(nx, ny, nz);
     const vuint packed = oct_encode(facing_unit(n, p, surf));

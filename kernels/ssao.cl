@@ -92,8 +92,7 @@ __kernel void ssao(__global const float *depth,      /* linear view depth, `pitc
                             (sv >= 0.0f) & (sv < (float)height);
         const vint sx = v_int(v_floor(v_select(inside, su, (vfloat)0.0f)));
         const vint sy = v_int(v_floor(v_select(inside, sv, (vfloat)0.0f)));
-        const vint s_index = v_select(inside, sy * pitch + sx, l.index);
-        const vfloat d_s = LOAD_F_IF(inside, BUF_DEPTH, depth, s_index, sx, sy);
+        const vfloat d_s = LOAD_F_IF(inside, BUF_DEPTH, depth, sy * pitch + sx, l.index, sx, sy);
         TRACE_FETCH_AT(2 + k, inside, BUF_DEPTH, sx, sy);
         /* Step 5: the 1-D occlusion function of the depth difference. */
 #if IBAO_ORTHO

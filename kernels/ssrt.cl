@@ -120,11 +120,11 @@ __kernel void ssrt(__global const float *depth,       /* linear view depth, `pit
             marching = marching & on_screen;
             const vint qx = v_int(v_select(marching, qxf, v_float(l.j)));
             const vint qy = v_int(v_select(marching, qyf, (vfloat)l.i));
-            const vint q_index = v_select(marching, qy * pitch + qx, l.index);
-            const vfloat d_s = LOAD_F_IF(marching, BUF_DEPTH, depth, q_index, qx, qy);
+            const vint q_index = qy * pitch + qx;
+            const vfloat d_s = LOAD_F_IF(marching, BUF_DEPTH, depth, q_index, l.index, qx, qy);
             TRACE_FETCH_AT(slot, marching, BUF_DEPTH, qx, qy);
             const vint patch = marching & HAS_SURFACE(d_s);
-            const vec3 m = oct_decode(LOAD_U_IF(patch, BUF_NORMALS, normals, q_index, qx, qy));
+            const vec3 m = oct_decode(LOAD_U_IF(patch, BUF_NORMALS, normals, q_index, l.index, qx, qy));
             TRACE_FETCH_AT(slot + 1, patch, BUF_NORMALS, qx, qy);
 
             /* Step 4: behind q's tangent plane, and within THICKNESS of it. */
