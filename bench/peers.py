@@ -7,11 +7,11 @@ the same keywords, with the same defaults, and refuse what they do not
 implement: the surfel mip chain, an orthographic camera):
 
 - the interleaved estimator of the library's defaults without the surfel mip
-  chain (:data:`INTERLEAVED_PARAMS`, a 128-pixel cap): the surfel prepass, 8 interleaved patterns over a
-  4x4 tile (``interleaved_patterns``, ``TILE_SLOTS``), the disk form factor
-  with the receiver gain 1 / (1 - bias), the final power 1.5 (x sqrt(x)),
-  then the separable depth-aware de-interleaving filter (5 taps along rows,
-  then columns, Tukey's weight of the relative depth step);
+  chain and with 8-byte surfels (:data:`INTERLEAVED_PARAMS`, a 128-pixel cap): the surfel prepass, 8
+  interleaved patterns over a 4x4 tile (``interleaved_patterns``, ``TILE_SLOTS``), each sample weighted
+  by its ring's area (``share_weights``), the disk form factor with the receiver gain 1 / (1 - bias),
+  then the separable depth-aware de-interleaving filter (5 taps along rows, then columns, Tukey's
+  weight of the relative depth step) of ``prod(1 - occ) ** (1/8)`` and the contrast map after it;
 - the paper's variant (:data:`PEER_PARAMS`, the library's defaults until
   da09283): one fixed Vogel spiral, Bunnell's form factor, a 32 px cap, no
   power, no filter pass.
@@ -59,11 +59,11 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from ibao_cl.ibao import (DEINTERLEAVE_TAPS, FILTER_DEPTH_TOLERANCE, TILE_SLOTS, IBAOParams, disk_pattern,
-                         interleaved_table)
+                         interleaved_table, share_weights)
 
 F = np.float32
 #: The kernel's constants (kernels/ibao.cl): smallest view cosine of a surfel, fade width.
-MIN_VIEW_COSINE, FADE_WIDTH = 0.2, 0.05
+FADE_WIDTH = 0.05
 #: The paper's variant of IBAO as ibao_cl.ibao's keywords (radius and samples free): the library's defaults until
 #: da09283.
 PEER_PARAMS = {"max_radius_px": 32.0, "bias": 0.05, "strength": 1.0,
@@ -130,7 +130,7 @@ def _power_eighths(x, whole, eighths):
 # ---- NumPy -------------------------------------------------------------------------------------------------------
 
 
-def _surfels_numpy(depth, normals, camera):
+def _surfels_numpy(depth, normals, camera, min_view_cosine):
     """(surfel depth or 0, world area per pixel or 0), float32, as ``ibao_surfels`` computes them."""
     fx, fy, cx, cy = (F(getattr(camera, k)) for k in ("fx", "fy", "cx", "cy"))
     inv_fx, inv_fy = F(1) / fx, F(1) / fy
@@ -143,7 +143,7 @@ def _surfels_numpy(depth, normals, camera):
         qx, qy = (u - cx) * d * inv_fx, (cy - v) * d * inv_fy
         n = normals
         cosine = np.abs(n[..., 0] * qx + n[..., 1] * qy - n[..., 2] * d) / np.sqrt(qx * qx + qy * qy + d * d)
-        area = (d * inv_fx) * (d * inv_fy) / np.maximum(cosine, F(MIN_VIEW_COSINE))
+        area = (d * inv_fx) * (d * inv_fy) / np.maximum(cosine, F(min_view_cosine))
     return np.where(surf, d, F(0)), np.where(surf, area, F(0))
 
 
@@ -166,7 +166,7 @@ def _ibao_block(i0, i1, sd, sa, normals, camera, params, offsets, raw):
     fx, fy, cx, cy = (F(getattr(camera, k)) for k in ("fx", "fy", "cx", "cy"))
     inv_fx, inv_fy = F(1) / fx, F(1) / fy
     h, w = sd.shape
-    radius, bias, strength, gain = F(params.radius), F(params.bias), F(params.strength), F(params.gain)
+    radius, bias, gain = F(params.radius), F(params.bias), F(params.gain)
     disk = params.form_factor == "disk"
     j = np.arange(w, dtype=np.int32)[None, :]
     i = np.arange(i0, i1, dtype=np.int32)[:, None]
@@ -187,7 +187,8 @@ def _ibao_block(i0, i1, sd, sa, normals, camera, params, offsets, raw):
     shape = d.shape
     qxf, qyf, tx, ty, tz, dist2, dist, spread, t = (np.empty(shape, F) for _ in range(9))
     rows = i1 - i0
-    for ox, oy in offsets:
+    weights = share_weights(params.samples) if params.filtered else None
+    for k, (ox, oy) in enumerate(offsets):
         np.floor(u + r_px * ox[:rows], out=qxf)
         np.floor(v + r_px * oy[:rows], out=qyf)
         qx, qy = qxf.astype(np.int32), qyf.astype(np.int32)
@@ -203,7 +204,7 @@ def _ibao_block(i0, i1, sd, sa, normals, camera, params, offsets, raw):
         dist2 += ty * ty
         dist2 += tz * tz
         np.sqrt(dist2, out=dist)
-        area_pi = share * a_q
+        area_pi = (share * weights[k] if params.filtered else share) * a_q  # sample k's ring's share
         if disk:  # A / (pi |v|^2 + A) = (A/pi) / (|v|^2 + A/pi)
             np.add(dist2, area_pi, out=spread)
             inv = F(1) / (dist * spread)
@@ -224,14 +225,23 @@ def _ibao_block(i0, i1, sd, sa, normals, camera, params, offsets, raw):
         occ *= np.clip(t, F(0), F(1), out=t)  # fade
         occ[~use] = F(0)
         open_ *= F(1) - occ
+    if params.filtered:  # open^(1/8) for the filter, whose columns pass maps it
+        raw[i0:i1] = np.where(surf, np.sqrt(np.sqrt(np.sqrt(open_))), F(1))
+        return
+    raw[i0:i1] = np.where(surf, _contrast(open_, params), F(1))
+
+
+def _contrast(open_, params):
+    """The contrast map ``sat(1 - strength (1 - open)) ** power`` (a NumPy array, or numba's float32 scalar)."""
     whole, eighths = params.power_parts
-    x = np.clip(F(1) - strength * (F(1) - open_), F(0), F(1))
-    raw[i0:i1] = np.where(surf, _power_eighths(x, whole, eighths), F(1))
+    x = np.clip(F(1) - F(params.strength) * (F(1) - open_), F(0), F(1))
+    return _power_eighths(x, whole, eighths)
 
 
-def _deinterleave_block(i0, i1, axis, sd, src, out):
+def _deinterleave_block(i0, i1, axis, sd, src, out, params=None):
     """One pass of the de-interleaving filter over rows [i0, i1) of ``src`` into ``out``: taps along the row
-    (``axis`` 1, ``ibao_deinterleave_rows``) or the column (0, ``_columns``).
+    (``axis`` 1, ``ibao_deinterleave_rows``) or the column (0, ``_columns``, which maps the mean's 8th power
+    with the contrast map of ``params``).
 
     Taps outside the image are left out (the kernel adds zeros: the same sums).  The depth is the surfels'
     (0 where there is no surface), where the kernel reads the depth map and masks such taps: at depth 0 the
@@ -263,7 +273,12 @@ def _deinterleave_block(i0, i1, axis, sd, src, out):
         weight_sum[at] += weight
         weight *= src[there]
         value_sum[at] += weight
-    out[i0:i1] = np.where(surf, value_sum / np.where(surf, weight_sum, F(1)), F(1))
+    mean = value_sum / np.where(surf, weight_sum, F(1))
+    if axis == 0:
+        squared = mean * mean
+        fourth = squared * squared
+        mean = _contrast(fourth * fourth, params)
+    out[i0:i1] = np.where(surf, mean, F(1))
 
 
 def _numpy_blocks(pool, h, work):
@@ -285,7 +300,7 @@ def ibao_numpy(depth, camera, normals, *, threads=None, **keywords) -> np.ndarra
     params = peer_params(**keywords)
     depth = np.asarray(depth, F)
     normals = np.asarray(normals, F)
-    sd, sa = _surfels_numpy(depth, normals, camera)
+    sd, sa = _surfels_numpy(depth, normals, camera, params.min_view_cosine)
     offsets = _block_offsets(params, depth.shape[1])
     raw = np.empty(depth.shape, F)
     rows, out = (np.empty(depth.shape, F), np.empty(depth.shape, F)) if params.filtered else (None, raw)
@@ -299,7 +314,7 @@ def ibao_numpy(depth, camera, normals, *, threads=None, **keywords) -> np.ndarra
     with ThreadPoolExecutor(threads or os.cpu_count() or 1) as pool:
         _numpy_blocks(pool, h, sample)
         if params.filtered:  # the columns pass, once every block's rows pass is done
-            _numpy_blocks(pool, h, lambda i0, i1: _deinterleave_block(i0, i1, 0, sd, rows, out))
+            _numpy_blocks(pool, h, lambda i0, i1: _deinterleave_block(i0, i1, 0, sd, rows, out, params))
     return out
 
 
@@ -322,7 +337,7 @@ if numba is not None:
     _power_numba = numba.njit(inline="always", fastmath=True)(_power_eighths)
 
     @numba.njit(parallel=True, fastmath=True, cache=True)
-    def _surfels_numba(depth, normals, fx, fy, cx, cy, sd, sa):
+    def _surfels_numba(depth, normals, fx, fy, cx, cy, min_cos, sd, sa):
         h, w = depth.shape
         inv_fx, inv_fy = np.float32(1) / fx, np.float32(1) / fy
         for i in numba.prange(h):
@@ -335,7 +350,7 @@ if numba is not None:
                     cosine = abs(normals[i, j, 0] * qx + normals[i, j, 1] * qy - normals[i, j, 2] * d) / np.sqrt(
                         qx * qx + qy * qy + d * d)
                     sd[i, j] = d
-                    sa[i, j] = (d * inv_fx) * (d * inv_fy) / max(cosine, np.float32(MIN_VIEW_COSINE))
+                    sa[i, j] = (d * inv_fx) * (d * inv_fy) / max(cosine, min_cos)
                 else:
                     sd[i, j] = 0
                     sa[i, j] = 0
@@ -365,7 +380,7 @@ if numba is not None:
         """The sampling loop with its form factor fixed at compile time (numba folds the constant ``disk``)."""
 
         @numba.njit(parallel=True, fastmath=True, cache=True)
-        def sample(sd, sa, normals, table, fx, fy, cx, cy, radius, max_radius_px, bias, strength, gain,
+        def sample(sd, sa, normals, table, weights, fx, fy, cx, cy, radius, max_radius_px, bias, strength, gain,
                    whole, eighths, filtered, raw_padded, rows_padded):
             """The sampling pass into ``raw_padded``; ``filtered``: each row's filter pass too, into ``rows_padded``
             (``sd`` and those two padded by PAD)."""
@@ -405,7 +420,7 @@ if numba is not None:
                         tz = d - d_q
                         dist2 = tx * tx + ty * ty + tz * tz
                         dist = np.sqrt(dist2)
-                        area_pi = share * sa[qy, qx]
+                        area_pi = (share * weights[k]) * sa[qy, qx]  # (weights 1: the fixed pattern)
                         if disk:  # A / (pi |v|^2 + A)
                             spread = dist2 + area_pi
                             inv = one / (dist * spread)
@@ -417,8 +432,11 @@ if numba is not None:
                         receiver = min(max((gx * tx + gy * ty + gz * tz) * (spread * inv) - gain_bias, zero), one)
                         fade = min(max(fade_at - dist * inv_fade, zero), one)
                         open_ *= one - solid * receiver * fade
-                    x = min(max(one - strength * (one - open_), zero), one)
-                    raw_padded[PAD + i, PAD + j] = _power_numba(x, whole, eighths)
+                    if filtered:  # open^(1/8) for the filter, whose columns pass maps it
+                        raw_padded[PAD + i, PAD + j] = np.sqrt(np.sqrt(np.sqrt(open_)))
+                    else:
+                        x = min(max(one - strength * (one - open_), zero), one)
+                        raw_padded[PAD + i, PAD + j] = _power_numba(x, whole, eighths)
                 if filtered:  # the filter's rows pass reads this row only
                     for j in range(PAD, PAD + w):
                         rows_padded[PAD + i, j] = _filter_pixel(raw_padded, sd, PAD + i, j, 0, 1)
@@ -429,11 +447,16 @@ if numba is not None:
     _ibao_numba = {form: _numba_sampler(form == "disk") for form in ("bunnell", "disk")}
 
     @numba.njit(parallel=True, fastmath=True, cache=True)
-    def _columns_numba(src_padded, sd_padded, out):
+    def _columns_numba(src_padded, sd_padded, strength, whole, eighths, out):
         h, w = out.shape
+        one, zero = np.float32(1), np.float32(0)
         for i in numba.prange(h):
             for j in range(w):
-                out[i, j] = _filter_pixel(src_padded, sd_padded, PAD + i, PAD + j, 1, 0)
+                mean = _filter_pixel(src_padded, sd_padded, PAD + i, PAD + j, 1, 0)
+                squared = mean * mean
+                fourth = squared * squared
+                x = min(max(one - strength * (one - fourth * fourth), zero), one)
+                out[i, j] = _power_numba(x, whole, eighths) if sd_padded[PAD + i, PAD + j] > 0 else one
 
 
 def ibao_numba(depth, camera, normals, **keywords) -> np.ndarray:
@@ -453,14 +476,15 @@ def ibao_numba(depth, camera, normals, **keywords) -> np.ndarray:
     sd_padded, raw_padded, rows_padded = (np.zeros((h + 2 * PAD, w + 2 * PAD), F) for _ in range(3))
     inner = np.s_[PAD:PAD + h, PAD:PAD + w]
     sa = np.empty(depth.shape, F)
-    surfels(depth, normals, *cam, sd_padded[inner], sa)
-    kernel[params.form_factor](sd_padded, sa, normals, _offset_table(params), *cam, F(params.radius),
+    surfels(depth, normals, *cam, F(params.min_view_cosine), sd_padded[inner], sa)
+    weights = share_weights(params.samples) if params.filtered else np.ones(params.samples, F)
+    kernel[params.form_factor](sd_padded, sa, normals, _offset_table(params), weights, *cam, F(params.radius),
                                F(params.max_radius_px), F(params.bias), F(params.strength), F(params.gain),
                                *params.power_parts, params.filtered, raw_padded, rows_padded)
     if not params.filtered:
         return np.ascontiguousarray(raw_padded[inner])
     out = np.empty(depth.shape, F)
-    columns(rows_padded, sd_padded, out)
+    columns(rows_padded, sd_padded, F(params.strength), *params.power_parts, out)
     return out
 
 

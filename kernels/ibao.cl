@@ -14,7 +14,8 @@
  *   3. "Evaluate the occlusion function for each sample", with v = Q - P,
  *        occ_q = F(A_q, |v|) sat(g (n_p . v^ - bias)),
  *      faded out as |v| reaches R, and A = sat(1 - strength (1 - prod_q (1 - occ_q)))^power
- *      (the product does not count overlapping occluders twice).
+ *      (the product does not count overlapping occluders twice; with the
+ *      interleaved pattern the map follows the de-interleaving filter, below).
  *      The form factor F (IBAO_FORM, by name):
  *        IBAO_FORM_BUNNELL: 1 - 1/sqrt(1 + A_q / (pi |v|^2)), Bunnell's (GPU Gems 2,
  *          ch. 14) as the paper uses it, with his saturated receiver gain g = 2;
@@ -86,14 +87,23 @@
  * The pattern (IBAO_INTERLEAVED):
  *   0 "fixed": the paper's -- every pixel the same NS offsets (x, y), scaled by r;
  *   1 "interleaved": pixel (i, j) takes pattern TILE_SLOTS[i % 4][j % 4] of 8
- *     (ibao_cl.ibao.interleaved_patterns); the table holds, per tile row a =
+ *     (ibao_cl.ibao.interleaved_patterns: rings at radius t^RING_EXPONENT,
+ *     denser near p than an area-uniform spiral, each sample's share of the
+ *     region weighted by its ring's area, share_weights[k] -- what 16 samples
+ *     miss of a near occluder otherwise; docs/TUNING.md, "IBAO at contacts");
+ *     the table holds, per tile row a =
  *     i % 4 and sample k, one float8: the x offsets of the tile's columns
  *     b = 0..3, then their y offsets -- so that LANES >= 4 adjacent pixels
  *     (j0 a multiple of 4) read their offsets as one vector.  The host then
  *     runs the de-interleaving filter (ibao_deinterleave_rows, then
  *     _columns, below), which weighs the 16 tile slots equally, so each
  *     pixel sees 8 NS offsets where the fixed pattern gives NS: no ghost
- *     copy of every edge per pattern point.
+ *     copy of every edge per pattern point.  The sampling pass then stores
+ *     s = open^(1/8) (open = prod_q (1 - occ_q)), the filter averages s, and
+ *     its columns pass applies the contrast map to open' = mean(s)^8: a power
+ *     mean of the 16 slots' open fractions, near their geometric mean, which
+ *     keeps a contact that some patterns hit and others miss dark where
+ *     mapping each slot before averaging (the map is convex) brightened it.
  *
  * The final exponent (the contrast map) is power = power_whole + power_eighths / 8,
  * computed with products and square roots only (x^(1/2), x^(1/4), x^(1/8)),
@@ -156,8 +166,11 @@
 /* The receiver term sat(g (n_p . v^ - bias)) takes its gain g from the host:
  * with Bunnell's form factor 2 (he uses 4; 2 was closer to the ray-traced
  * reference, README "Defaults"), with the disk's 1 / (1 - bias). */
-/* c in A_q: a grazing surfel stands for at most 1 / MIN_VIEW_COSINE pixel areas. */
-#define MIN_VIEW_COSINE 0.2f
+/* c in A_q: a grazing surfel stands for at most 1 / IBAO_MIN_VIEW_COSINE pixel areas (from the host:
+ * 0.0625 by default, the paper's variant 0.2). */
+#ifndef IBAO_MIN_VIEW_COSINE
+#error "ibao.cl needs IBAO_MIN_VIEW_COSINE from the host (ibao_cl/ibao.py)"
+#endif
 /* Occluders fade out linearly over the last FADE_WIDTH * R before the radius R:
  * nearly the reference's hard cut at R, without popping. */
 #define FADE_WIDTH 0.05f
@@ -238,10 +251,10 @@ __kernel void ibao_surfels(__global const float *depth,   /* linear view depth, 
     LOAD_PIXEL_NORMAL(n, normals);
     const vec3 q = pixel_point(cam, l, d);
 #if IBAO_SURFEL == IBAO_SURFEL_FLOAT
-    const vfloat area = pixel_footprint(cam, d) / v_max(view_cosine(n, q), (vfloat)MIN_VIEW_COSINE);
+    const vfloat area = pixel_footprint(cam, d) / v_max(view_cosine(n, q), (vfloat)IBAO_MIN_VIEW_COSINE);
     STORE_PAIRS(surfels, l, v_select(surf, d, (vfloat)0.0f), v_select(surf, area, (vfloat)0.0f));
 #else
-    const vfloat tilt = 1.0f / v_max(view_cosine(n, q), (vfloat)MIN_VIEW_COSINE);
+    const vfloat tilt = 1.0f / v_max(view_cosine(n, q), (vfloat)IBAO_MIN_VIEW_COSINE);
     STORE_AT(vuint, surfels, l.store, pack_surfel(surf, d, tilt));
 #endif
 }
@@ -284,8 +297,11 @@ __kernel void ibao_surfel_mip(__global surfel *chain, const int src_base, const 
 
 __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, area per pixel), `pitch` per row */
                    __global const uint *normals,   /* octahedral view-space normals */
-                   __global float *ao,             /* out: ambient accessibility */
+                   __global float *ao,             /* out: ambient accessibility (interleaved: open^(1/8)) */
                    __constant const float *pattern, /* offsets in the unit disk (see IBAO_INTERLEAVED) */
+#if IBAO_INTERLEAVED
+                   __constant const float *share_weights, /* per sample k: its share of the region, times NS */
+#endif
 #if IBAO_MIP_LEVELS
                    const int coarse_base,  /* the chain's level 1: first texel, */
                    const int coarse_pitch, /* row pitch of levels 1..L, texels, */
@@ -295,10 +311,12 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
                    const float radius,        /* R, world units */
                    const float max_radius_px, /* upper bound of the region radius, pixels */
                    const float bias,          /* receiver cosine below which nothing occludes */
-                   const float strength,      /* multiplier of the summed occlusion */
-                   const float gain,          /* receiver gain g */
+                   const float gain           /* receiver gain g */
+#if !IBAO_INTERLEAVED /* the fixed pattern maps here, the interleaved one in ibao_deinterleave_columns */
+                   , const float strength,    /* multiplier of the summed occlusion */
                    const int power_whole,     /* final exponent: power_whole + power_eighths / 8 */
                    const int power_eighths
+#endif
                    TRACE_ARG) {
     BEGIN_CAMERA_PIXEL();
 
@@ -424,6 +442,11 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
         TRACE_FETCH_AT(2 + k, inside, BUF_MIP(level), lx, ly);
 #endif
         const vint use = inside & (d_q > 0.0f);
+#if IBAO_INTERLEAVED
+        const vfloat share_k = share * share_weights[k]; /* sample k's ring's share of the region */
+#else
+        const vfloat share_k = share;
+#endif
 
         /* Step 2: the surfel of sample q at its texel's centre (lanes that do not use q compute
          * values that the final select discards, NaN included). */
@@ -434,19 +457,19 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
 #endif
 
         /* Step 3: the form factor of the surfel as seen from p, with one
-         * division for it and for 1/|v| (A/pi = share * a_q):
+         * division for it and for 1/|v| (A/pi = share_k * a_q):
          *   Bunnell's 1 - 1/sqrt(1 + A/(pi |v|^2)) = 1 - |v| / sqrt(|v|^2 + A/pi),
          *   the disk's A / (pi |v|^2 + A) = (A/pi) / (|v|^2 + A/pi). */
         const vec3 to_q = v3_sub(q, p);
         const vfloat dist2 = v3_dot(to_q, to_q);
         const vfloat dist = v_sqrt(dist2);
 #if IBAO_FORM == IBAO_FORM_BUNNELL
-        const vfloat reach = v_sqrt(dist2 + share * a_q);
+        const vfloat reach = v_sqrt(dist2 + share_k * a_q);
         const vfloat inv = 1.0f / (dist * reach);
         const vfloat inv_dist = reach * inv;
         const vfloat form = 1.0f - dist2 * inv;
 #else
-        const vfloat area_pi = share * a_q;
+        const vfloat area_pi = share_k * a_q;
         const vfloat spread = dist2 + area_pi;
         const vfloat inv = 1.0f / (dist * spread);
         const vfloat inv_dist = spread * inv;
@@ -457,11 +480,16 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
         const vfloat occ = v_select(use, form * receiver * fade, (vfloat)0.0f);
         open = open * (1.0f - occ);
     }
+#if IBAO_INTERLEAVED
+    /* open^(1/8) for the filter, whose columns pass maps it (ibao_deinterleave_columns). */
+    STORE_LANES(ao, l, v_select(surf, v_sqrt(v_sqrt(v_sqrt(open))), (vfloat)1.0f));
+#else
     const vfloat occlusion = 1.0f - open;
     /* The final exponent (v_power_eighths, common.h). */
     const vfloat x = v_sat(1.0f - strength * occlusion);
     const vfloat accessible = v_power_eighths(x, power_whole, power_eighths);
     STORE_LANES(ao, l, v_select(surf, accessible, (vfloat)1.0f));
+#endif
 }
 
 /* ---- the de-interleaving filter of IBAO_INTERLEAVED ---------------------------
@@ -478,7 +506,9 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
  * one vector (the columns pass always does); the others gather with clamped
  * indices, and with LANES = 1 (GPUs, traced builds) a pixel loads only the
  * taps it uses (READ_TAP): same values where used, masked alike.
- * Empty pixels neither contribute nor change (A = 1).
+ * Empty pixels neither contribute nor change (A = 1).  The filter averages
+ * the sampling pass's s = open^(1/8); the columns pass then maps the mean:
+ *   open' = mean(s)^8,  A = sat(1 - strength (1 - open'))^power.
  */
 /* FILTER_TAPS taps, the two at the ends weighing FILTER_END_WEIGHT and the others 1: the host's
  * DEINTERLEAVE_TAPS (ibao_cl/ibao.py), the one place they are written. */
@@ -550,7 +580,10 @@ __kernel void ibao_deinterleave_rows(__global const float *ao_in, __global const
 
 __kernel void ibao_deinterleave_columns(__global const float *ao_in, __global const float *depth,
                                         __global float *ao_out, IMAGE_PARAMS,
-                                        const float tolerance TRACE_ARG) {
+                                        const float tolerance,
+                                        const float strength,  /* the contrast map (as ibao's fixed pattern) */
+                                        const int power_whole,
+                                        const int power_eighths TRACE_ARG) {
     BEGIN_PIXEL();
     LOAD_PIXEL_DEPTH(depth);
     const vfloat inv_tolerance = 1.0f / (d * tolerance);
@@ -569,6 +602,11 @@ __kernel void ibao_deinterleave_columns(__global const float *ao_in, __global co
 #endif
         add_tap(t, inside, d_q, a_q, d, inv_tolerance, &weight_sum, &value_sum);
     }
-    const vfloat filtered = value_sum / v_select(surf, weight_sum, (vfloat)1.0f);
-    STORE_LANES(ao_out, l, v_select(surf, filtered, (vfloat)1.0f));
+    const vfloat mean_root = value_sum / v_select(surf, weight_sum, (vfloat)1.0f);
+    /* The contrast map of open' = mean_root^8 (three squarings) -- v_power_eighths, common.h. */
+    const vfloat squared = mean_root * mean_root;
+    const vfloat fourth = squared * squared;
+    const vfloat x = v_sat(1.0f - strength * (1.0f - fourth * fourth));
+    const vfloat accessible = v_power_eighths(x, power_whole, power_eighths);
+    STORE_LANES(ao_out, l, v_select(surf, accessible, (vfloat)1.0f));
 }

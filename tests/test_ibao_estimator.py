@@ -22,7 +22,8 @@ import twins
 from ibao_cl import Camera
 from ibao_cl.errors import InputError
 from ibao_cl.frame import upload_frame
-from ibao_cl.ibao import (DEINTERLEAVE_TAPS, INTERLEAVED_PATTERNS, TILE_SLOTS, IBAOParams, disk_pattern,
+from ibao_cl.ibao import (DEINTERLEAVE_TAPS, INTERLEAVED_PATTERNS, RING_EXPONENT, TILE_SLOTS, IBAOParams,
+                          disk_pattern, share_weights,
                           enqueue_ibao, interleaved_patterns, interleaved_table)
 from twin_scenes import frame_and_normals, run_pass
 
@@ -144,13 +145,15 @@ def test_paper_variant_misses_the_crease_the_test_would_catch():
 
 
 def test_more_samples_stay_near_the_closed_form():
-    """64 samples: within 0.1.  The estimator's surfels occlude like balls (emitter "solid"), which
-    over-counts a wall seen edge-on from its foot; at 16 samples the coarse sampling of the crease
-    foot offsets that, at 64 the foot gets 0.08 too dark (the Embree view: 0.13 in 0.02-0.1 R)."""
+    """64 samples: within 0.13 at the foot, CREASE_TOLERANCE beyond.  The estimator's surfels occlude
+    like balls (emitter "solid"), which over-counts a wall seen edge-on from its foot; at 16 samples
+    the coarse sampling of the crease foot offsets that, at 64 the foot gets too dark: 0.08 with
+    area-uniform rings, 0.12 with the rings crowded toward the pixel (RING_EXPONENT; the Embree view's
+    foot: 0.13 in 0.02-0.1 R, docs/TUNING.md "IBAO at contacts")."""
     hit, a, on_floor = oblique_floor_wall()
     ao = _ibao(hit, OBLIQUE, radius=R, samples=64)
     errors, _ = crease_errors(ao, a, on_floor)
-    assert np.abs(errors).max() <= 0.1, errors
+    assert np.abs(errors).max() <= 0.13, errors
     assert np.abs(errors[1:]).max() <= CREASE_TOLERANCE, errors
 
 
@@ -257,9 +260,17 @@ def test_tile_and_patterns():
         assert np.hypot(patterns[..., 0], patterns[..., 1]).max() < 1.0  # inside the unit disk: the tile bound
         half = n // 2
         assert np.array_equal(patterns[:, :half], -patterns[:, half:2 * half])  # antipodal pairs
-    # Together the 8 patterns stratify the radius: 8 N distinct ring radii, equal in area.
-    radii = np.sort(np.hypot(*interleaved_patterns(16)[:, :8].reshape(-1, 2).T)) ** 2
-    assert np.allclose(np.diff(radii), 1 / 64, atol=1e-5)
+    # Together the 8 patterns stratify the radius: 8 N distinct rings at radius t^RING_EXPONENT, t evenly
+    # spaced; each sample weighs its ring's area, the pairs' weights summing to N.
+    t = np.sort(np.hypot(*interleaved_patterns(16)[:, :8].reshape(-1, 2).T)) ** (1 / RING_EXPONENT)
+    assert np.allclose(np.diff(t), 1 / 64, atol=1e-5)
+    for n in (1, 2, 7, 16, 33):
+        w = share_weights(n)
+        assert w.shape == (n,) and np.isclose(w.sum(), n, rtol=1e-5) and np.all(w > 0)
+        half = n // 2
+        assert np.array_equal(w[:half], w[half:2 * half])
+        edges = (np.arange(half + 1) / max(half, 1)) ** (2 * RING_EXPONENT)  # annuli's areas over pi r^2
+        assert np.allclose(w[:half], half * np.diff(edges), rtol=1e-6)
     table = interleaved_table(16)
     assert table.shape == (4, 16, 8)
     assert np.array_equal(table[2, 5, [1, 5]], interleaved_patterns(16)[TILE_SLOTS[2, 1], 5])
@@ -358,10 +369,12 @@ def test_deinterleave_filter_matches_twin_and_keeps_edges():
         done = enqueue_deinterleave(frame, IBAOParams.check(), raw, out, wait_for=[copied])
         kernel = rt.download_image(out, frame.shape, wait_for=[done])
         assert np.array_equal(kernel, twins.ibao_deinterleave(noisy, depth))
-    # A depth step beyond the tolerance gets no weight: two constant halves stay exactly as they are.
+    # A depth step beyond the tolerance gets no weight: each constant half's mean is its own value, so with
+    # the identity map (strength 1, power 1: open' = mean^8) each half is its value to the 8th.
     step = np.where(np.arange(40)[None, :] < 20, 2.0, 3.0) * np.ones((24, 1))
-    halves = np.where(step < 2.5, 0.25, 1.0).astype(np.float32)
-    assert np.array_equal(twins.ibao_deinterleave(halves, step.astype(np.float32)), halves)
+    halves = np.where(step < 2.5, 0.5, 1.0).astype(np.float32)
+    eighth = ((halves * halves) ** 2) ** 2
+    assert np.array_equal(twins.ibao_deinterleave(halves, step.astype(np.float32), strength=1.0, power=1.0), eighth)
 
 
 @pytest.mark.parametrize("power", [0.125, 1.625, 3.5])

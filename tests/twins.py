@@ -334,7 +334,7 @@ def bilateral(ao, depth, spatial, *, radius, depth_tolerance, packed=None, norma
 
 # ---- ibao.cl --------------------------------------------------------------------------
 
-MIN_VIEW_COSINE, FADE_WIDTH = F(0.2), F(0.05)
+FADE_WIDTH = F(0.05)
 U32 = np.uint32
 #: The packed surfel word (IBAO_SURFEL_PACKED): depth bits rounded at bit 8, then the tilt's code.
 SURFEL_DEPTH_MASK, SURFEL_DEPTH_ROUND, TILT_SHIFT, TILT_CODE_BIAS = U32(0xFFFFFF00), U32(0x80), 18, (127 - 4) << 5
@@ -362,9 +362,13 @@ def unpack_surfels(words, ortho=False):
     return d, unit_footprint(d, ortho) * tilt
 
 
-def ibao_surfels(depth, camera: Camera, packed, record=None, surfel_format="float"):
+def ibao_surfels(depth, camera: Camera, packed, record=None, surfel_format="float", min_view_cosine=None):
     """Twin of ``ibao_surfels``: per texel (depth or 0, world area per pixel or 0); with packed surfels the
-    decoded word's (depth, area in units of 1 / (fx fy)) -- :func:`unpack_surfels` of the words stored."""
+    decoded word's (depth, area in units of 1 / (fx fy)) -- :func:`unpack_surfels` of the words stored.
+    ``min_view_cosine``: the kernel's IBAO_MIN_VIEW_COSINE (default the library's)."""
+    from ibao_cl.ibao import MIN_VIEW_COSINE
+
+    min_cos = F(MIN_VIEW_COSINE if min_view_cosine is None else min_view_cosine)
     cam = Cam(camera)
     depth = np.asarray(depth, F)
     j, i, u, v = cam.pixel_grid()
@@ -376,9 +380,9 @@ def ibao_surfels(depth, camera: Camera, packed, record=None, surfel_format="floa
         n = oct_decode(packed)
         q = cam.unproject(u, v, d)
         if surfel_format == "packed":
-            tilt = F(1) / vmax(cam.view_cosine(n, q), MIN_VIEW_COSINE)
+            tilt = F(1) / vmax(cam.view_cosine(n, q), min_cos)
             return unpack_surfels(pack_surfels(surf, d, tilt), cam.ortho)
-        area = cam.pixel_footprint(d) / vmax(cam.view_cosine(n, q), MIN_VIEW_COSINE)
+        area = cam.pixel_footprint(d) / vmax(cam.view_cosine(n, q), min_cos)
         return np.where(surf, d, F(0)), np.where(surf, area, F(0))
 
 
@@ -419,7 +423,7 @@ def ibao_surfel_mip(surfel_depth, surfel_area, levels, record=None, surfel_forma
 
 def ibao(depth, camera: Camera, packed, pattern, *, radius, max_radius_px, bias, strength,
          form_factor=None, interleaved=None, power=None, record=None,
-         filtered=True, mip_levels=None, surfel_format=None):
+         filtered=True, mip_levels=None, surfel_format=None, min_view_cosine=None):
     """Twin of the IBAO pass (section V): surfels, the kernel, the filter; (H, W) float32.
 
     ``pattern`` is the fixed pattern (``disk_pattern(N)``); with
@@ -432,8 +436,10 @@ def ibao(depth, camera: Camera, packed, pattern, *, radius, max_radius_px, bias,
     surfel mip chain (:func:`ibao_surfel_mip`) at the level that keeps them within
     ``max_radius_px`` texels, and the region reaches ``max_radius_px 2^mip_levels``.
     ``surfel_format``: the texel of the surfels and their chain (default: the library's).
+    With ``interleaved`` each sample's share is weighted by ``share_weights(N)`` and the kernel's own
+    output (``filtered=False``) is ``prod(1 - occ_q) ** (1/8)``; the filter's columns pass maps it.
     """
-    from ibao_cl.ibao import BUNNELL_RECEIVER_GAIN, POWER_STEPS, TILE_SLOTS, IBAOParams, interleaved_patterns
+    from ibao_cl.ibao import BUNNELL_RECEIVER_GAIN, TILE_SLOTS, IBAOParams, interleaved_patterns, share_weights
 
     defaults = IBAOParams.check()
     form_factor = defaults.form_factor if form_factor is None else form_factor
@@ -443,7 +449,8 @@ def ibao(depth, camera: Camera, packed, pattern, *, radius, max_radius_px, bias,
     surfel_format = defaults.surfel_format if surfel_format is None else surfel_format
 
     cam = Cam(camera)
-    surfel_depth, surfel_area = ibao_surfels(depth, camera, packed, surfel_format=surfel_format)
+    surfel_depth, surfel_area = ibao_surfels(depth, camera, packed, surfel_format=surfel_format,
+                                             min_view_cosine=min_view_cosine)
     h, w = surfel_depth.shape
     j, i, u, v = cam.pixel_grid()
     radius, bias, strength = F(radius), F(bias), F(strength)
@@ -473,9 +480,11 @@ def ibao(depth, camera: Camera, packed, pattern, *, radius, max_radius_px, bias,
         if interleaved:
             offsets = interleaved_patterns(len(pattern))[TILE_SLOTS[i % 4, j % 4]]  # (H, W, N, 2)
             offsets = [(offsets[..., k, 0], offsets[..., k, 1]) for k in range(len(pattern))]
+            weights = share_weights(len(pattern))
         else:
             offsets = list(np.asarray(pattern, F))
-        for ox, oy in offsets:
+            weights = None
+        for k, (ox, oy) in enumerate(offsets):
             qxf, qyf = np.floor(u + r_px * ox), np.floor(v + r_px * oy)
             qx, qy = qxf.astype(np.int32), qyf.astype(np.int32)
             level = np.zeros((h, w), np.int32)
@@ -499,13 +508,14 @@ def ibao(depth, camera: Camera, packed, pattern, *, radius, max_radius_px, bias,
             to_q = sub(q, p)
             dist2 = dot(to_q, to_q)
             dist = np.sqrt(dist2)
+            share_k = share * weights[k] if interleaved else share
             if form_factor == "bunnell":
-                reach = np.sqrt(dist2 + share * a_q)
+                reach = np.sqrt(dist2 + share_k * a_q)
                 inv = F(1) / (dist * reach)
                 inv_dist = reach * inv
                 solid = F(1) - dist2 * inv
             else:
-                area_pi = share * a_q
+                area_pi = share_k * a_q
                 spread = dist2 + area_pi
                 inv = F(1) / (dist * spread)
                 inv_dist = spread * inv
@@ -514,24 +524,34 @@ def ibao(depth, camera: Camera, packed, pattern, *, radius, max_radius_px, bias,
             fade = sat(fade_at - dist * inv_fade)
             occ = np.where(use, solid * receiver * fade, F(0))
             total = total * (F(1) - occ)
-        occlusion = F(1) - total
-        x = sat(F(1) - strength * occlusion)
-        eighths = int(round(power * POWER_STEPS))
-        accessible = np.ones((h, w), F)
-        for _ in range(eighths // POWER_STEPS):
-            accessible = accessible * x
-        root2 = np.sqrt(x)
-        root4 = np.sqrt(root2)
-        root8 = np.sqrt(root4)
-        for bit, root in ((4, root2), (2, root4), (1, root8)):
-            if eighths % POWER_STEPS & bit:
-                accessible = accessible * root
-        raw = np.where(surf, accessible, F(1))
-    return ibao_deinterleave(raw, depth) if interleaved and filtered else raw
+        if interleaved:  # open^(1/8) for the filter, which maps it
+            raw = np.where(surf, np.sqrt(np.sqrt(np.sqrt(total))), F(1))
+            return ibao_deinterleave(raw, depth, strength=strength, power=power) if filtered else raw
+        x = sat(F(1) - strength * (F(1) - total))
+        return np.where(surf, final_power(x, power), F(1))
 
 
-def ibao_deinterleave(ao, depth):
-    """Twin of ``ibao_deinterleave_rows`` then ``ibao_deinterleave_columns``: (H, W) float32."""
+def ibao_deinterleave(ao, depth, *, strength=None, power=None):
+    """Twin of ``ibao_deinterleave_rows`` then ``ibao_deinterleave_columns``: (H, W) float32.
+
+    The columns pass maps the filtered mean m of the sampling pass's ``open^(1/8)``:
+    ``sat(1 - strength (1 - m^8)) ** power`` (``strength`` and ``power`` default to the library's).
+    """
+    from ibao_cl.ibao import IBAOParams
+
+    depth = np.asarray(depth, F)
+    out = deinterleave_mean(ao, depth)
+    with np.errstate(all="ignore"):
+        defaults = IBAOParams.check()
+        strength = F(defaults.strength if strength is None else strength)
+        squared = out * out
+        fourth = squared * squared
+        x = sat(F(1) - strength * (F(1) - fourth * fourth))
+        return np.where(has_surface(depth), final_power(x, defaults.power if power is None else power), F(1))
+
+
+def deinterleave_mean(values, depth):
+    """The de-interleaving filter's two passes without the map: the tap-weighted means of ``values``."""
     from ibao_cl.ibao import DEINTERLEAVE_TAPS, FILTER_DEPTH_TOLERANCE
 
     depth = np.asarray(depth, F)
@@ -541,7 +561,7 @@ def ibao_deinterleave(ao, depth):
         surf = has_surface(depth)
         d = np.where(surf, depth, F(1))
         inv_tolerance = F(1) / (d * F(FILTER_DEPTH_TOLERANCE))
-        out = np.asarray(ao, F)
+        out = np.asarray(values, F)
         for axis in ("rows", "columns"):
             weight_sum = np.zeros((h, w), F)
             value_sum = np.zeros((h, w), F)

@@ -37,19 +37,29 @@ GOLDEN_ANGLE = np.pi * (3.0 - np.sqrt(5.0))
 #: docs/TUNING.md, "IBAO estimator study" and "The surfel mip chain").  The paper's variant is
 #: :data:`PAPER_VARIANT`.
 MAX_RADIUS_PX = 4.0
-BIAS = 0.1
+BIAS = 0.05
 STRENGTH = 0.6
 FORM_FACTOR = "disk"
 PATTERN = "interleaved"
-POWER = 1.75
+POWER = 1.5
 MIP_LEVELS = 7
 SURFEL_FORMAT = "packed"
+MIN_VIEW_COSINE_RANGE = (0.0, 1.0)
+#: The smallest |n . view| a surfel's area counts (kernels/ibao.cl, IBAO_MIN_VIEW_COSINE): a grazing surfel
+#: stands for at most 16 pixel footprints (the packed texel's tilt code stops at 15.75).  0.2 (5 footprints)
+#: left grazing table tops and a desk's underside seen from a low eye too small (docs/TUNING.md, "IBAO at
+#: contacts"); the paper's variant keeps it.
+MIN_VIEW_COSINE = 0.0625
+#: The interleaved patterns' rings lie at radius t^RING_EXPONENT of the region (t the ring's stratum in
+#: [0, 1]; 0.5 is area-uniform), denser near the pixel, each sample's share weighted by its ring's area
+#: (:func:`share_weights`): 0.625 to 0.875 tied on the tuning scenes (docs/TUNING.md, "IBAO at contacts").
+RING_EXPONENT = 0.75
 #: Levels the surfel mip chain may have (kernels/common.h, MAX_MIP_LEVELS: what a trace word can name).
 MAX_MIP_LEVELS = 7
 #: The paper's variant as this library had it before the tuned defaults: one fixed pattern, Bunnell's form
 #: factor, the paper's 32-pixel cap, no filter pass, 8-byte surfels.
 PAPER_VARIANT = {"pattern": "fixed", "form_factor": "bunnell", "max_radius_px": 32.0, "bias": 0.05,
-                 "strength": 1.0, "power": 1.0, "mip_levels": 0, "surfel_format": "float"}
+                 "strength": 1.0, "power": 1.0, "mip_levels": 0, "surfel_format": "float", "min_view_cosine": 0.2}
 
 
 @functools.lru_cache(maxsize=None)
@@ -101,9 +111,11 @@ def interleaved_patterns(samples: int) -> np.ndarray:
     Pattern m is a Vogel spiral of antipodal pairs like :func:`disk_pattern`,
     turned by its own angle ``pi ((3 m) mod 8) / 8`` and with its rings
     shifted by its own fraction ``(m + 0.5) / 8`` of a ring (radius
-    ``sqrt((k + (m + 0.5) / 8) / (N / 2))``), so that the 8 patterns together
+    ``((k + (m + 0.5) / 8) / (N / 2)) ** RING_EXPONENT``), so that the 8 patterns together
     place 8 N points, stratified in radius and angle, where one pattern places
-    N -- each still an equal share ``pi r^2 / N`` of the region.  Pixel (i, j)
+    N.  The rings crowd toward the pixel (:data:`RING_EXPONENT` 0.75; 0.5 would be
+    area-uniform), and each sample's share of the region is its ring's area,
+    :func:`share_weights`.  Pixel (i, j)
     uses pattern ``TILE_SLOTS[i % 4, j % 4]``; the de-interleaving filter
     (5 taps along rows, then columns) averages the 8 (each twice).  Being antipodal, each pattern keeps the
     point symmetry of the paper's (an odd ``samples`` adds one point).
@@ -114,14 +126,32 @@ def interleaved_patterns(samples: int) -> np.ndarray:
     for m in range(INTERLEAVED_PATTERNS):
         shift = (m + 0.5) / INTERLEAVED_PATTERNS
         phase = np.pi * ((3 * m) % INTERLEAVED_PATTERNS) / INTERLEAVED_PATTERNS
-        radius = np.sqrt((k + shift) / max(half, 1))
+        radius = ((k + shift) / max(half, 1)) ** RING_EXPONENT
         angle = k * GOLDEN_ANGLE + phase
         spiral = np.stack([radius * np.cos(angle), radius * np.sin(angle)], axis=-1)
-        extra = np.sqrt(shift / samples) * np.array([[np.cos(phase), np.sin(phase)]])[: samples - 2 * half]
+        extra = (shift / samples) ** RING_EXPONENT * np.array([[np.cos(phase), np.sin(phase)]])[: samples - 2 * half]
         out[m] = np.concatenate([spiral, -spiral, extra])
     out = out.astype(np.float32)
     out.setflags(write=False)
     return out
+
+
+@functools.lru_cache(maxsize=None)
+def share_weights(samples: int) -> np.ndarray:
+    """Each interleaved sample's share of the region, in units of ``pi r^2 / N``: ``(N,)`` float32, sum N.
+
+    Ring k of :func:`interleaved_patterns` stands for the annulus between radii
+    ``(k / h) ** RING_EXPONENT`` and ``((k + 1) / h) ** RING_EXPONENT`` (h = N // 2), whose
+    area, halved between the ring's antipodal pair, is ``h (((k + 1) / h) ** (2 RING_EXPONENT) -
+    (k / h) ** (2 RING_EXPONENT))`` shares; an odd N's extra point weighs 1 (and the pairs share N - 1).
+    """
+    half = samples // 2
+    k = np.arange(half, dtype=np.float64)
+    edges = 2.0 * RING_EXPONENT
+    ring = half * (((k + 1) / max(half, 1)) ** edges - (k / max(half, 1)) ** edges)
+    weights = np.concatenate([ring, ring, np.ones(samples - 2 * half)]).astype(np.float32)
+    weights.setflags(write=False)
+    return weights
 
 
 @functools.lru_cache(maxsize=None)
@@ -153,11 +183,13 @@ class IBAOParams:
     power: float
     mip_levels: int
     surfel_format: str
+    min_view_cosine: float
 
     @classmethod
     def check(cls, *, radius=1.0, samples=16, max_radius_px=MAX_RADIUS_PX, bias=BIAS, strength=STRENGTH,
               form_factor=FORM_FACTOR, pattern=PATTERN,
-              power=POWER, mip_levels=MIP_LEVELS, surfel_format=SURFEL_FORMAT) -> IBAOParams:
+              power=POWER, mip_levels=MIP_LEVELS, surfel_format=SURFEL_FORMAT,
+              min_view_cosine=MIN_VIEW_COSINE) -> IBAOParams:
         """Checked parameters; the defaults are :func:`ibao`'s (tuned: README, "Defaults")."""
         if form_factor not in FORM_FACTORS:
             raise InputError(f"form_factor must be one of {FORM_FACTORS}, got {form_factor!r}")
@@ -179,6 +211,8 @@ class IBAOParams:
             power=float(power),
             mip_levels=mip_levels,
             surfel_format=surfel_format,
+            min_view_cosine=_checks.bounded("min_view_cosine", min_view_cosine, MIN_VIEW_COSINE_RANGE,
+                                            unit="(a cosine)", open_low=True),
         )
 
     @property
@@ -196,6 +230,11 @@ class IBAOParams:
     def power_parts(self) -> tuple[int, int]:
         """The final exponent as (whole, eighths)."""
         return _checks.power_parts(self.power)
+
+    def contrast_args(self) -> tuple:
+        """The contrast map's kernel arguments: strength, the exponent's whole part and eighths."""
+        whole, eighths = self.power_parts
+        return np.float32(self.strength), np.int32(whole), np.int32(eighths)
 
     @property
     def surfel_bytes(self) -> int:
@@ -216,6 +255,7 @@ class IBAOParams:
             "NS": self.samples,
             "IBAO_FORM": f"IBAO_FORM_{self.form_factor.upper()}",
             "IBAO_SURFEL": f"IBAO_SURFEL_{self.surfel_format.upper()}",
+            "IBAO_MIN_VIEW_COSINE": float(self.min_view_cosine),
             "IBAO_LOCAL_TILE": 0,  # the tile's apron where enqueue_ibao uses it
             "FILTER_TAPS": len(DEINTERLEAVE_TAPS),  # the de-interleaving filter's taps: ends, then ones
             "FILTER_END_WEIGHT": DEINTERLEAVE_END_WEIGHT,
@@ -433,16 +473,17 @@ def enqueue_ibao(frame: DeviceFrame, params: IBAOParams, out, *, surfels=None, t
         group_w, group_h = frame.ndrange("ibao")[1]
         defines.update(IBAO_LOCAL_TILE=apron, GROUP_W=group_w, GROUP_H=group_h)
     pattern = rt.constant(f"ibao:pattern:{params.pattern}", params.pattern_table())
+    weights = (rt.constant("ibao:share-weights", share_weights(params.samples)),) if params.filtered else ()
     levels = chain_layout(frame.shape, params.mip_levels).kernel_args() if params.mip_levels else ()
     filtered = params.filtered and deinterleave
     raw = rt.buffer("ibao:raw", frame.shape.padded_pixels * 4) if filtered else out
-    power_whole, power_eighths = params.power_parts
+    # The fixed pattern maps in the sampling pass, the interleaved one after its filter.
+    contrast = () if params.filtered else params.contrast_args()
     sampled = frame.launch(
         "ibao", "ibao.cl", "ibao",
-        surfels, frame.normals, raw, pattern, *levels, *frame.camera_args(),
+        surfels, frame.normals, raw, pattern, *weights, *levels, *frame.camera_args(),
         np.float32(params.radius), np.float32(params.max_radius_px),
-        np.float32(params.bias), np.float32(params.strength), np.float32(params.gain),
-        np.int32(power_whole), np.int32(power_eighths),
+        np.float32(params.bias), np.float32(params.gain), *contrast,
         defines=defines, trace=trace, trace_stride=ibao_trace_stride(frame, params, tile), wait_for=wait,
     )
     if events is not None:
@@ -475,8 +516,9 @@ def enqueue_deinterleave_pass(frame: DeviceFrame, params: IBAOParams, axis: str,
     """Enqueue one pass of the de-interleaving filter, ``axis`` "rows" or "columns": ``ao_in`` -> ``out``."""
     if axis not in DEINTERLEAVE_AXES:
         raise ValueError(f"axis must be one of {DEINTERLEAVE_AXES}, got {axis!r}")
+    contrast = params.contrast_args() if axis == "columns" else ()  # the map follows the last pass
     return frame.launch("ibao", "ibao.cl", f"ibao_deinterleave_{axis}", ao_in, frame.depth, out, *frame.image_args(),
-                        np.float32(FILTER_DEPTH_TOLERANCE), defines=params.defines(), trace=trace,
+                        np.float32(FILTER_DEPTH_TOLERANCE), *contrast, defines=params.defines(), trace=trace,
                         trace_stride=DEINTERLEAVE_TRACE_STRIDE, wait_for=wait_for)
 
 
@@ -504,6 +546,7 @@ def ibao(
     power: float = POWER,
     mip_levels: int = MIP_LEVELS,
     surfel_format: str = SURFEL_FORMAT,
+    min_view_cosine: float = MIN_VIEW_COSINE,
     device=None,
     guard: tuple[int, int] = (0, 0),
 ) -> np.ndarray:
@@ -516,10 +559,12 @@ def ibao(
     keep each level's footprint within that bound while the region covers the
     whole radius.  By default each pixel of a 4x4 tile uses one of 8
     interleaved patterns and a depth-aware pass (5 taps along rows, then
-    columns) averages them: no ghost copies of edges.  ``pattern="fixed",
-    form_factor="bunnell", max_radius_px=32, bias=0.05, strength=1, power=1,
-    mip_levels=0`` is the paper's variant as this library had it before (one
-    fixed pattern, Bunnell's form factor, no filter pass, no mip chain).
+    columns) averages them: no ghost copies of edges.  :data:`PAPER_VARIANT`
+    (``pattern="fixed", form_factor="bunnell", max_radius_px=32, bias=0.05,
+    strength=1, power=1, mip_levels=0, surfel_format="float",
+    min_view_cosine=0.2``) is the paper's variant as this library had it
+    before (one fixed pattern, Bunnell's form factor, no filter pass, no mip
+    chain).
 
     Parameters
     ----------
@@ -552,8 +597,9 @@ def ibao(
         Multiplier of the combined occlusion, ``A = sat(1 - strength *
         (1 - prod(1 - occ_q))) ** power`` (the product does not count
         overlapping occluders twice); 0 to 1e6.
-        The defaults' ``bias`` 0.1, strength 0.6 and ``power`` 1.75 were tuned
-        together with the mip chain (docs/TUNING.md, "The surfel mip chain").
+        The defaults' ``bias`` 0.05, strength 0.6 and ``power`` 1.5 were
+        re-tuned with the estimator of docs/TUNING.md, "IBAO at contacts"
+        (0.1, 0.6 and 1.75 with the mip chain before it).
     form_factor : {"disk", "bunnell"}
         The occlusion of a surfel of area ``A`` at distance ``|v|``:
         ``"disk"``, ``A / (pi |v|^2 + A)`` (a disk facing the pixel on its
@@ -566,13 +612,17 @@ def ibao(
         ``"fixed"``: the paper's one pattern for every pixel, which repeats
         every depth edge once per pattern point (ghost copies), no filter pass.
         ``"interleaved"``: pixel (i, j) uses pattern ``TILE_SLOTS[i % 4,
-        j % 4]`` of :func:`interleaved_patterns`, then a separable 5-tap depth-aware
-        filter averages the tile (:func:`enqueue_deinterleave`, counted in
-        this call's time).
+        j % 4]`` of :func:`interleaved_patterns` (rings crowded toward the
+        pixel, each sample weighted by its ring's area: :func:`share_weights`),
+        then a separable 5-tap depth-aware filter averages the tile's
+        ``prod(1 - occ_q) ** (1/8)`` and the contrast map follows, on the
+        mean's 8th power (:func:`enqueue_deinterleave`, counted in this
+        call's time).
     power : float
         Final contrast exponent, ``A' = A ** power``, a whole number of
         eighths in (0, 8] (computed with square roots, bit for bit with the
-        tests' NumPy twin); applied before the filter.
+        tests' NumPy twin); with the interleaved pattern applied after the
+        filter.
     mip_levels : int
         Levels of the surfel mip chain, 0 to 7 (0: the paper's hard cap).
         Level m holds the area-weighted mean depth and the mean area of
@@ -590,6 +640,13 @@ def ibao(
         with 5 mantissa bits (relative error at most 2^-6): half the bytes
         the surfel passes write and the samples read (kernels/ibao.cl, "The
         surfel texel"; its error against ``"float"``: docs/TUNING.md, "Packed surfels").
+    min_view_cosine : float
+        The smallest ``|n . view|`` a surfel's area counts, in (0, 1]: a
+        grazing surfel stands for at most ``1 / min_view_cosine`` pixel
+        footprints (the packed texel stops at 15.75).  0.0625 (the paper's
+        variant here: 0.2) lets grazing table tops and undersides seen from a
+        low eye occlude as much as they should (docs/TUNING.md, "IBAO at
+        contacts").
     {{device}}
     {{guard}}
 
@@ -608,6 +665,6 @@ def ibao(
     params = IBAOParams.check(
         radius=radius, samples=samples, max_radius_px=max_radius_px, bias=bias,
         strength=strength, form_factor=form_factor, pattern=pattern,
-        power=power, mip_levels=mip_levels, surfel_format=surfel_format,
+        power=power, mip_levels=mip_levels, surfel_format=surfel_format, min_view_cosine=min_view_cosine,
     )
     return run(enqueue_ibao_method, params, depth, camera, normals, device=device, guard=guard, tag="ibao")
