@@ -55,7 +55,7 @@ from ibao_cl.ibao import (
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from twins import (Cam, dot, final_power, has_surface, oct_decode, pack_normals,  # noqa: E402
-                   pack_surfels, sat, sub, unit_footprint, unpack_surfels, vmax, vmin)
+                   pack_surfels, sample_texel, sat, sub, unit_footprint, unpack_surfels, vmax, vmin)
 from twins import deinterleave_mean as deinterleave  # noqa: E402  (the filter's two passes, without the map)
 
 F = np.float32
@@ -229,16 +229,7 @@ def estimate(depth, camera, normals, *, radius, samples=16, max_radius_px=DEFAUL
         per_level = np.zeros((mip_levels + 1, h, w), np.float64)
         for k in range(samples):
             ox, oy = offsets[..., k, 0], offsets[..., k, 1]
-            qxf, qyf = np.floor(u + r_px * ox), np.floor(v + r_px * oy)
-            qx, qy = qxf.astype(np.int32), qyf.astype(np.int32)
-            level = np.zeros((h, w), np.int32)
-            if mip_levels:
-                x_reach = reach_scale * (ox * ox + oy * oy)
-                log2_ceil = ((x_reach.view(np.int32) - np.int32(1)) >> 23) - np.int32(126)
-                level = np.clip((log2_ceil + 1) >> 1, 0, mip_levels).astype(np.int32)
-            lx, ly = qx >> level, qy >> level
-            inside = (surf & (qx >= 0) & (qx < w) & (qy >= 0) & (qy < h)
-                      & ((lx != (j >> level)) | (ly != (i >> level))))
+            level, lx, ly, inside = sample_texel(u, v, r_px, ox, oy, reach_scale, mip_levels, surf, i, j)
             d_q, a_q = np.zeros((h, w), F), np.zeros((h, w), F)
             f_q = np.zeros((h, w), F)
             for m, (level_depth, level_area, level_front, _) in enumerate(chain):

@@ -421,6 +421,26 @@ def ibao_surfel_mip(surfel_depth, surfel_area, levels, record=None, surfel_forma
     return chain
 
 
+def sample_texel(u, v, r_px, ox, oy, reach_scale, mip_levels, surf, i, j):
+    """The texel a sample at unit-disk offset (ox, oy) reads, as the ``ibao`` kernel picks it, per pixel
+    (centres u, v; rows i, columns j; ``surf`` where it has a surface): its mip level m = ceil(log4 x),
+    x = (rho / max_radius_px)^2 = reach_scale (ox^2 + oy^2), from x's exponent bits, in [0, mip_levels]
+    (0 without the chain), the level's texel (lx, ly) and whether it is used (inside the image, not the
+    pixel's own texel on that level)."""
+    h, w = surf.shape
+    qxf, qyf = np.floor(u + r_px * ox), np.floor(v + r_px * oy)
+    qx, qy = qxf.astype(np.int32), qyf.astype(np.int32)
+    level = np.zeros((h, w), np.int32)
+    if mip_levels:
+        x_reach = reach_scale * (ox * ox + oy * oy)
+        log2_ceil = ((x_reach.view(np.int32) - np.int32(1)) >> 23) - np.int32(126)
+        level = np.clip((log2_ceil + 1) >> 1, 0, mip_levels).astype(np.int32)
+    lx, ly = qx >> level, qy >> level
+    inside = (surf & (qx >= 0) & (qx < w) & (qy >= 0) & (qy < h)
+              & ((lx != (j >> level)) | (ly != (i >> level))))
+    return level, lx, ly, inside
+
+
 def ibao(depth, camera: Camera, packed, pattern, *, radius, max_radius_px, bias, strength,
          form_factor=None, interleaved=None, power=None, record=None,
          filtered=True, mip_levels=None, surfel_format=None, min_view_cosine=None):
@@ -485,16 +505,7 @@ def ibao(depth, camera: Camera, packed, pattern, *, radius, max_radius_px, bias,
             offsets = list(np.asarray(pattern, F))
             weights = None
         for k, (ox, oy) in enumerate(offsets):
-            qxf, qyf = np.floor(u + r_px * ox), np.floor(v + r_px * oy)
-            qx, qy = qxf.astype(np.int32), qyf.astype(np.int32)
-            level = np.zeros((h, w), np.int32)
-            if mip_levels:  # m = ceil(log4 x), x = (rho / max_radius_px)^2, from x's exponent bits
-                x_reach = reach_scale * (ox * ox + oy * oy)
-                log2_ceil = ((x_reach.view(np.int32) - np.int32(1)) >> 23) - np.int32(126)
-                level = np.clip((log2_ceil + 1) >> 1, 0, mip_levels).astype(np.int32)
-            lx, ly = qx >> level, qy >> level
-            inside = (surf & (qx >= 0) & (qx < w) & (qy >= 0) & (qy < h)
-                      & ((lx != (j >> level)) | (ly != (i >> level))))
+            level, lx, ly, inside = sample_texel(u, v, r_px, ox, oy, reach_scale, mip_levels, surf, i, j)
             d_q, a_q = np.zeros((h, w), F), np.zeros((h, w), F)
             for m, (level_depth, level_area) in enumerate(chain):
                 at = inside & (level == m)
