@@ -20,10 +20,10 @@ MAX_SAMPLES = 256
 #: (IBAO_FORM=IBAO_FORM_DISK, ...) and the pattern as IBAO_INTERLEAVED.
 FORM_FACTORS = ("bunnell", "disk")
 PATTERNS = ("fixed", "interleaved")
-#: Surfel texels of kernels/ibao.cl (IBAO_SURFEL): "float", (depth, world area per pixel) as two float32;
-#: "packed", one 32-bit word (depth to 15 mantissa bits, a tilt code): bytes per texel.
-SURFEL_BYTES = {"float": 8, "packed": 4}
-SURFEL_FORMATS = tuple(SURFEL_BYTES)
+#: Surfel texels of kernels/ibao.cl (IBAO_SURFEL), as the surfel passes write them: "float", (depth, world
+#: area per pixel) as two float32; "packed", one 32-bit word (depth to 15 mantissa bits, a tilt code).
+SURFEL_DTYPES = {"float": np.dtype([("depth", "<f4"), ("area", "<f4")]), "packed": np.dtype(np.uint32)}
+SURFEL_FORMATS = tuple(SURFEL_DTYPES)
 #: Bunnell's saturated receiver gain, with his form factor (the paper's variant).
 BUNNELL_RECEIVER_GAIN = 2.0
 #: The final exponent is a whole number of eighths (computed with square roots, bit for bit):
@@ -237,9 +237,14 @@ class IBAOParams:
         return np.float32(self.strength), np.int32(whole), np.int32(eighths)
 
     @property
+    def surfel_dtype(self) -> np.dtype:
+        """A surfel texel (every level of the chain)."""
+        return SURFEL_DTYPES[self.surfel_format]
+
+    @property
     def surfel_bytes(self) -> int:
-        """Bytes per surfel texel (every level of the chain)."""
-        return SURFEL_BYTES[self.surfel_format]
+        """Bytes per surfel texel."""
+        return self.surfel_dtype.itemsize
 
     @property
     def filtered(self) -> bool:

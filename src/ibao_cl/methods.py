@@ -290,19 +290,20 @@ def _ibao_params(keywords: dict) -> IBAOParams:
     return IBAOParams.check(**pick(keywords, IBAO_KEYWORDS, ignored=()))
 
 
+def _ibao_of(params) -> IBAOParams:
+    """The IBAO parameters of a surfel pass's checked parameters (a mip pass carries its level beside them)."""
+    return params.params if isinstance(params, MipPass) else params
+
+
 def _surfel_texel_bytes(params) -> tuple[int, ...]:
     """IBAO's surfel passes read surfels at level 0 (buffer 0) and at every mip level."""
-    p = params.params if isinstance(params, MipPass) else params
-    return (p.surfel_bytes, 4, 4) + (p.surfel_bytes,) * MAX_MIP_LEVELS
+    texel = _ibao_of(params).surfel_bytes
+    return (texel, 4, 4) + (texel,) * MAX_MIP_LEVELS
 
 
 def _surfel_dtype(params) -> np.dtype:
-    """A surfel texel as the surfel passes write it: (depth, area) float32 pairs, or the packed words."""
-    p = params.params if isinstance(params, MipPass) else params
-    return SURFEL_DTYPES[p.surfel_format]
-
-
-SURFEL_DTYPES = {"float": np.dtype([("depth", "<f4"), ("area", "<f4")]), "packed": np.dtype(np.uint32)}
+    """A surfel texel as the surfel passes write it (IBAOParams.surfel_dtype)."""
+    return _ibao_of(params).surfel_dtype
 
 
 def _surfels_ready(frame: DeviceFrame, params, ao):
