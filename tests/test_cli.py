@@ -32,6 +32,7 @@ def test_help(command, capsys):
 def test_module_entry_point():
     out = subprocess.run([sys.executable, "-m", "ibao_cl", "devices"], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0 and "Portable Computing Language" in out.stdout
+    assert "compiler builds" in out.stdout  # the device the tests run on
 
 
 @pytest.mark.parametrize("method", [*methods.METHODS, "reference"])

@@ -105,3 +105,72 @@ def test_library_call_above_the_limit_raises_a_resource_error(monkeypatch):
     with pytest.raises(ibao_cl.ResourceError, match="image of 128x65 pixels"):
         ibao_cl.ibao(depth, camera, device=rt)
     assert isinstance(ibao_cl.ResourceError("x"), ValueError)
+
+
+# ---- devices whose compiler fails ---------------------------------------------------------------
+# PoCL 3.0's LLVM 14 names an AMD Zen 5 'generic' and refuses to build anything for it; a PoCL built
+# with a newer LLVM beside it builds.  Stand-in devices carry what find_device reads.
+
+class _Platform:
+    def __init__(self, name, version):
+        self.name, self.version = name, version
+
+
+class _Device:
+    def __init__(self, platform, name, kind=cl.device_type.CPU):
+        self.platform, self.name, self.type = platform, name, kind
+        self.max_compute_units, self.max_clock_frequency = 2, 2600
+        self.global_mem_size, self.local_mem_size, self.driver_version = 1 << 30, 1 << 15, "1"
+
+
+POCL = "Portable Computing Language"
+OLD_POCL = _Device(_Platform(POCL, "OpenCL 3.0 PoCL 3.0-rc2"), "pthread-AMD EPYC")
+NEW_POCL = _Device(_Platform(POCL, "OpenCL 3.0 PoCL 3.1+debian"), "pthread-skylake-avx512-AMD EPYC")
+INTEL = _Device(_Platform("Intel(R) OpenCL", "OpenCL 3.0"), "AMD EPYC")
+UNKNOWN_CPU = "error: unknown target CPU 'generic'"
+
+
+@pytest.fixture
+def stand_ins(monkeypatch):
+    """find_device over the stand-ins, with the compiler problems the test sets in the returned dict."""
+    problems = {}
+    monkeypatch.setattr(runtime, "_all_devices", lambda: [INTEL, OLD_POCL, NEW_POCL])
+    monkeypatch.setattr(runtime, "compiler_problem", lambda d: problems.get(d.name))
+    return problems
+
+
+def test_the_first_device_that_builds_is_chosen(stand_ins, monkeypatch):
+    monkeypatch.delenv("IBAO_CL_DEVICE", raising=False)
+    assert runtime.find_device() is OLD_POCL  # every compiler builds: PoCL, the older platform version first
+    stand_ins[OLD_POCL.name] = UNKNOWN_CPU
+    assert runtime.find_device() is NEW_POCL
+    assert runtime.find_device("pocl") is NEW_POCL
+    assert runtime.find_device("pthread") is NEW_POCL
+    stand_ins[NEW_POCL.name] = UNKNOWN_CPU
+    assert runtime.find_device() is INTEL  # no PoCL builds: another CPU runtime that does
+    assert runtime.find_device("pocl") is OLD_POCL  # none of the request builds: the first, whose builds say why
+    stand_ins[INTEL.name] = "error: no compiler"
+    assert runtime.find_device() is OLD_POCL
+
+
+def test_a_request_for_only_the_failing_device_gets_it(stand_ins):
+    stand_ins[OLD_POCL.name] = UNKNOWN_CPU
+    assert runtime.find_device("pthread-AMD EPYC") is OLD_POCL
+
+
+def test_the_probe_reports_the_compilers_error_line(monkeypatch):
+    monkeypatch.setattr(runtime, "_probes", {})
+    device = runtime.find_device("pocl")
+    assert runtime.compiler_problem(device) is None  # the tests' own device builds
+    monkeypatch.setattr(runtime, "_probes", {})
+    monkeypatch.setattr(runtime, "PROBE_SOURCE", "__kernel void broken(__global float *x) { x[0] = ; }")
+    problem = runtime.compiler_problem(device)
+    assert problem is not None and "error" in problem.lower()
+    listed = runtime.compiler_problems()
+    assert listed[runtime._info(device).label] == problem
+
+
+def test_an_unknown_cpu_gets_a_hint_that_names_the_fix():
+    hint = runtime.build_hint(f"Build on <device>:\n\n{UNKNOWN_CPU}\nDevice failed to build the program")
+    assert "pocl-opencl-icd" in hint and "IBAO_CL_DEVICE" in hint
+    assert runtime.build_hint("error: use of undeclared identifier 'x'") == ""

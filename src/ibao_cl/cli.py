@@ -327,10 +327,16 @@ def _add_device_option(p) -> None:
 # ---- commands -------------------------------------------------------------------------
 
 def _cmd_devices(args) -> int:
-    from .runtime import devices
+    from .runtime import build_hint, compiler_problems, devices
 
+    problems = compiler_problems()
     for d in devices():
-        print(f"{d.label}  [{d.type}, {d.compute_units} compute units, {d.clock_mhz} MHz, driver {d.driver_version}]")
+        problem = problems.get(d.label)
+        compiler = "builds" if problem is None else f"fails: {problem}"
+        print(f"{d.label}  [{d.type}, {d.compute_units} compute units, {d.clock_mhz} MHz, driver {d.driver_version}; "
+              f"compiler {compiler}]")
+        if problem is not None and build_hint(problem):
+            print(f"    {build_hint(problem)}")
     return 0
 
 

@@ -159,7 +159,8 @@ def _all_devices() -> list:
     except cl.Error:  # pyopencl raises when the ICD loader finds no platform at all
         platforms = []
     found = []
-    for platform in sorted(platforms, key=lambda p: p.name):
+    # Platforms of one name (two PoCL builds, say) are ordered by their version string.
+    for platform in sorted(platforms, key=lambda p: (p.name, p.version)):
         try:
             found.extend(sorted(platform.get_devices(), key=lambda d: d.name))
         except cl.Error:
@@ -167,6 +168,55 @@ def _all_devices() -> list:
     if not found:
         raise NoDeviceError(f"No OpenCL platform or device found. Install one, for example: {INSTALL_HINT}")
     return found
+
+
+#: A kernel any OpenCL C compiler builds: what :func:`compiler_problem` builds to try a device.
+PROBE_SOURCE = "__kernel void ibao_cl_probe(__global float *x) { x[get_global_id(0)] += 1.0f; }"
+#: What PoCL's compiler says when its LLVM does not know the host CPU (LLVM 14, PoCL 3.0, on AMD Zen 5).
+UNKNOWN_CPU_ERROR = "unknown target CPU"
+UNKNOWN_CPU_HINT = (
+    "this PoCL's LLVM does not know the host CPU and names it 'generic', which its compiler refuses. "
+    "Install a PoCL built with a newer LLVM beside it (Debian 12: apt-get install pocl-opencl-icd; "
+    "ibao_cl then chooses the PoCL device that builds), or choose another device (device= or $IBAO_CL_DEVICE)"
+)
+_probes: dict = {}
+_probes_lock = threading.Lock()
+
+
+def compiler_problem(device) -> str | None:
+    """None if ``device``'s OpenCL C compiler builds :data:`PROBE_SOURCE`, else the first line of its error.
+
+    Tried once per device and process.  A device whose compiler fails every
+    build (PoCL 3.0's LLVM 14 on a CPU it does not know) is listed but not
+    chosen while another device of the request builds.
+    """
+    key = (device.platform.name, device.platform.version, device.name)
+    with _probes_lock:
+        if key not in _probes:
+            _probes[key] = _probe(device)
+        return _probes[key]
+
+
+def _probe(device) -> str | None:
+    cl = _cl()
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", cl.CompilerWarning)
+            cl.Program(cl.Context([device]), PROBE_SOURCE).build()
+    except cl.Error as exc:
+        lines = [line.strip() for line in str(exc).splitlines() if "error" in line.lower()]
+        return next((line for line in lines if UNKNOWN_CPU_ERROR in line), lines[0] if lines else str(exc))
+    return None
+
+
+def build_hint(log: str) -> str:
+    """What to do about a failed build whose compiler log is ``log`` ('' when nothing is known)."""
+    return UNKNOWN_CPU_HINT if UNKNOWN_CPU_ERROR in log else ""
+
+
+def _first_that_builds(candidates: list):
+    """The first of ``candidates`` whose compiler builds, else the first (its builds then say why)."""
+    return next((d for d in candidates if compiler_problem(d) is None), candidates[0])
 
 
 def _type_name(device) -> str:
@@ -196,6 +246,11 @@ def devices() -> list[DeviceInfo]:
     return [_info(d) for d in _all_devices()]
 
 
+def compiler_problems() -> dict[str, str | None]:
+    """Each device's label and what its compiler said to :data:`PROBE_SOURCE` (None: it builds)."""
+    return {_info(d).label: compiler_problem(d) for d in _all_devices()}
+
+
 def find_device(spec: str | None = None):
     """The ``pyopencl.Device`` named by ``spec``, ``$IBAO_CL_DEVICE`` or the default.
 
@@ -203,7 +258,11 @@ def find_device(spec: str | None = None):
     (for example ``"pocl"``, ``"NVIDIA"``, ``"RTX 4090"``; PoCL's platform,
     "Portable Computing Language", also answers to "pocl").  Without one, the
     first GPU is chosen, else PoCL's CPU device, else the first device.
-    Platform order never decides: devices are sorted by name.
+    Platform order never decides: devices are sorted by platform name and
+    version, then by name.  Of the devices a request names (or, without one,
+    in that order of preference) the first whose compiler builds is chosen
+    (:func:`compiler_problem`): two PoCL builds side by side, one of them too
+    old for this CPU, give the one that works.
     """
     found = _all_devices()
     spec = spec if spec is not None else os.environ.get(ENV_DEVICE) or None
@@ -214,10 +273,11 @@ def find_device(spec: str | None = None):
         if not matches:
             labels = "; ".join(_info(d).label for d in found)
             raise NoDeviceError(f"No OpenCL device matches {spec!r}. Available: {labels}")
-        return matches[0]
+        return _first_that_builds(matches)
     gpus = [d for d in found if _type_name(d) == "GPU"]
     pocl = [d for d in found if "portable computing language" in d.platform.name.lower() or "pocl" in d.platform.name.lower()]
-    return (gpus or pocl or found)[0]
+    others = [d for d in found if d not in gpus and d not in pocl]
+    return _first_that_builds(gpus + pocl + others)
 
 
 def kernel_source(name: str) -> str:
@@ -385,8 +445,10 @@ class Runtime:
                         warnings.simplefilter("ignore", cl.CompilerWarning)
                         program.build(options=list(options))
                 except cl.Error as exc:
+                    hint = build_hint(str(exc))
                     raise KernelBuildError(
                         f"building {source_name} with {' '.join(options)} failed on {self.info.label}:\n{exc}"
+                        + (f"\n{hint}" if hint else "")
                     ) from None
                 self._programs[key] = program
             return self._programs[key]
