@@ -112,6 +112,13 @@ def inclined_plane(camera: Camera, distance=5.0, angle_deg=50.0, tilt=0.0) -> Hi
     return plane(camera, (0, 0, -distance), (0, np.sin(a), np.cos(a)), tilt=tilt)
 
 
+def named_plane(scene: str, camera: Camera) -> Hit:
+    """The plane tests' scene ``"facing"`` or ``"inclined-<degrees>"`` (tilted down 10 degrees)."""
+    if scene == "facing":
+        return facing_plane(camera)
+    return inclined_plane(camera, angle_deg=float(scene.split("-")[1]), tilt=10.0)
+
+
 def steep_off_axis_plane(camera: Camera, x=15.0, distance=5.0, angle_deg=70.0) -> Hit:
     """A plane turned ``angle_deg`` about the y axis through (x, 0, -distance), facing the camera.
 
@@ -134,6 +141,15 @@ def crease(camera: Camera, floor_y=-1.0, wall_z=-4.0, tilt=0.0) -> Hit:
 def sphere_on_plane(camera: Camera, floor_y=-1.0, radius=0.6, z=-4.0, tilt=0.0) -> Hit:
     floor = plane(camera, (0, floor_y, 0), (0, 1, 0), tilt=tilt)
     return floor.union(sphere(camera, (0, floor_y + radius, z), radius, tilt=tilt))
+
+
+def floor_and_contact(camera: Camera, hit: Hit):
+    """Masks of :func:`sphere_on_plane`'s view (its defaults): the floor, and the points within 0.3 of the
+    sphere's contact with it (0, -1, -4)."""
+    points = camera.unproject(np.where(np.isfinite(hit.depth), hit.depth, 0.0))
+    floor = np.isfinite(hit.depth) & (np.abs(points[..., 1] + 1.0) < 1e-6)
+    contact = np.linalg.norm(points - np.array([0.0, -1.0, -4.0]), axis=-1) < 0.3
+    return floor, contact
 
 
 def convex_edge(camera: Camera, top_y=-0.8, front_z=-3.0, tilt=0.0) -> Hit:

@@ -33,10 +33,7 @@ def _run(method, hit, camera, normals_mode):
 @pytest.mark.parametrize("camera", [PERSPECTIVE, ORTHOGRAPHIC], ids=["perspective", "orthographic"])
 @pytest.mark.parametrize("scene", ["facing", "inclined-30", "inclined-50", "inclined-70"])
 def test_planes_are_open(method, normals_mode, camera, scene):
-    if scene == "facing":
-        hit = analytic.facing_plane(camera)
-    else:
-        hit = analytic.inclined_plane(camera, angle_deg=float(scene.split("-")[1]), tilt=10.0)
+    hit = analytic.named_plane(scene, camera)
     ao, depth = _run(method, hit, camera, normals_mode)
     assert np.isfinite(depth).mean() > 0.5  # the plane fills most of the view
     assert ao.min() >= 0.98
@@ -117,9 +114,7 @@ def test_sphere_darkens_the_floor_under_its_contact(method, normals_mode):
     camera = PERSPECTIVE
     hit = analytic.sphere_on_plane(camera)  # radius 0.6 on the floor y = -1 at z = -4
     ao, _ = _run(method, hit, camera, normals_mode)
-    points = camera.unproject(np.where(np.isfinite(hit.depth), hit.depth, 0.0))
-    floor = np.isfinite(hit.depth) & (np.abs(points[..., 1] + 1.0) < 1e-6)
-    contact = np.linalg.norm(points - np.array([0.0, -1.0, -4.0]), axis=-1) < 0.3
+    floor, contact = analytic.floor_and_contact(camera, hit)
     assert (floor & contact).sum() >= 4
     open_floor = np.median(ao[floor])
     assert open_floor >= 0.98

@@ -21,11 +21,6 @@ from test_dataset import CAMERA, H, PARAMS, W, assert_bits, make_frames  # noqa:
 
 
 @pytest.fixture(scope="module")
-def rt():
-    return ibao_cl.Runtime("pocl")
-
-
-@pytest.fixture(scope="module")
 def frames():
     return make_frames(12)
 

@@ -37,11 +37,6 @@ def make_frames(count: int, height: int = H, width: int = W) -> list:
 
 
 @pytest.fixture(scope="module")
-def rt():
-    return ibao_cl.Runtime("pocl")
-
-
-@pytest.fixture(scope="module")
 def frames():
     return make_frames(24)
 

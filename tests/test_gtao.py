@@ -17,19 +17,13 @@ from ibao_cl.bilateral import spatial_weights
 from ibao_cl.errors import InputError, InputTypeError
 from ibao_cl.gtao import GTAOParams, enqueue_gtao, gtao, gtao_trace_stride, split_samples
 from ibao_cl.profiler.trace import trace_kernel
-from twin_scenes import ORTHOGRAPHIC, PERSPECTIVE, SCENES, TRACE_SCENES, bumpy, frame_and_normals, run_pass
+from twin_scenes import (CASES, PERSPECTIVE, TRACE_SCENES, bumpy, camera_of, frame_and_normals, run_pass, scene_inputs,
+                         holes_and_camera, trace_inputs)
 from twin_scenes import TRACE_ORTHOGRAPHIC as TRACE_ORTHO
 from twin_scenes import TRACE_PERSPECTIVE as TRACE_CAMERA
 
 TOLERANCE = 1e-6  # kernel against twin; on PoCL they agree bit for bit (0 observed)
 LANES = (1, 4, 8, 16)
-
-
-def scene_inputs(scene, camera, given_normals):
-    """Depth (and normals) of a scene; the orthographic camera looks down on it by 30 degrees."""
-    tilt = 30.0 if camera.is_orthographic else 8.0
-    depth, normals = SCENES[scene](camera, tilt=tilt).float32()
-    return depth, (normals if given_normals else None)
 
 
 def assert_matches_twin(kernel, twin):
@@ -40,15 +34,10 @@ def assert_matches_twin(kernel, twin):
     assert diff.max() <= TOLERANCE, f"max |kernel - twin| = {diff.max():.3g} at {where}"
 
 
-CASES = [(s, c, g) for s in SCENES for c in ("perspective", "orthographic") for g in (False, True)]
-
-
-def camera_of(kind):
-    return PERSPECTIVE if kind == "perspective" else ORTHOGRAPHIC
-
-
-def check_against_twin(scene, kind, given_normals, params, enqueue, twin):
-    """Kernel at every lane count against the twin (computed once): max difference <= TOLERANCE."""
+def check_against_twin(scene, kind, given_normals, params_class, keywords, enqueue, twin):
+    """Kernel at every lane count against the twin (computed once) at ``params_class.check(**keywords)``: max
+    difference <= TOLERANCE."""
+    params = params_class.check(**keywords)
     camera = camera_of(kind)
     depth, normals = scene_inputs(scene, camera, given_normals)
     expected = None
@@ -69,19 +58,23 @@ GTAO_PARAMS = {
 @pytest.mark.parametrize("scene,kind,given_normals", CASES)
 @pytest.mark.parametrize("setting", GTAO_PARAMS)
 def test_gtao_matches_twin_at_every_lane_count(scene, kind, given_normals, setting):
-    params = GTAOParams.check(**GTAO_PARAMS[setting])
-    check_against_twin(scene, kind, given_normals, params, enqueue_gtao, twins_horizon.gtao)
+    check_against_twin(scene, kind, given_normals, GTAOParams, GTAO_PARAMS[setting], enqueue_gtao, twins_horizon.gtao)
+
+
+def check_lane_counts_agree(enqueue, params):
+    """Partial work-groups on both axes (a 53 x 29 view of the bumpy scene): every lane count computes the same
+    bits."""
+    camera = ibao_cl.Camera.from_fov(53, 29, 60.0)
+    depth, _ = bumpy(camera).float32()
+    results = [run_pass(frame_and_normals(depth, camera, None, lanes=n)[0], enqueue, params, tag="test:horizon")
+               for n in LANES]
+    for other in results[1:]:
+        assert np.array_equal(results[0], other)
 
 
 def test_gtao_lane_counts_give_identical_bits():
     """Partial work-groups on both axes: every lane count computes the same bits."""
-    camera = ibao_cl.Camera.from_fov(53, 29, 60.0)
-    depth, _ = bumpy(camera).float32()
-    params = GTAOParams.check(radius=1.0, samples=12, steps=3)
-    results = [run_pass(frame_and_normals(depth, camera, None, lanes=n)[0], enqueue_gtao, params, tag="test:horizon")
-               for n in LANES]
-    for other in results[1:]:
-        assert np.array_equal(results[0], other)
+    check_lane_counts_agree(enqueue_gtao, GTAOParams.check(radius=1.0, samples=12, steps=3))
 
 
 @pytest.mark.parametrize("scene", ["crease", "sphere", "bumpy"])
@@ -108,12 +101,6 @@ def run_method(method, hit, camera, normals_mode, **kwargs):
     return ao
 
 
-def plane_hit(scene, camera):
-    if scene == "facing":
-        return analytic.facing_plane(camera)
-    return analytic.inclined_plane(camera, angle_deg=float(scene.split("-")[1]), tilt=10.0)
-
-
 PLANES = ["facing", "inclined-30", "inclined-50", "inclined-70"]
 NORMAL_MODES = ["given", "reconstructed"]
 CAMERAS = pytest.mark.parametrize("camera", [ANALYTIC_PERSPECTIVE, ANALYTIC_ORTHOGRAPHIC],
@@ -124,7 +111,7 @@ CAMERAS = pytest.mark.parametrize("camera", [ANALYTIC_PERSPECTIVE, ANALYTIC_ORTH
 @CAMERAS
 @pytest.mark.parametrize("scene", PLANES)
 def test_gtao_planes_are_open(scene, camera, normals_mode):
-    hit = plane_hit(scene, camera)
+    hit = analytic.named_plane(scene, camera)
     ao = run_method(gtao, hit, camera, normals_mode)
     assert np.isfinite(hit.depth).mean() > 0.5
     assert ao.min() >= 0.98
@@ -191,27 +178,39 @@ def test_gtao_estimate_converges_to_the_closed_form_with_steps():
     assert errors[2] <= 0.04
 
 
-@pytest.mark.parametrize("normals_mode", NORMAL_MODES)
-def test_gtao_sphere_darkens_the_floor_under_its_contact(normals_mode):
+def check_sphere_contact(method, normals_mode):
+    """``method``'s AO of the sphere resting on the floor: the open floor is open and the floor under the contact
+    darker by 0.1; returns the masks ``(floor, contact)``."""
     camera = ANALYTIC_PERSPECTIVE
     hit = analytic.sphere_on_plane(camera)  # radius 0.6 on the floor y = -1 at z = -4
-    ao = run_method(gtao, hit, camera, normals_mode)
-    points = camera.unproject(np.where(np.isfinite(hit.depth), hit.depth, 0.0))
-    floor = np.isfinite(hit.depth) & (np.abs(points[..., 1] + 1.0) < 1e-6)
-    contact = np.linalg.norm(points - np.array([0.0, -1.0, -4.0]), axis=-1) < 0.3
-    assert (floor & contact).sum() >= 4
+    ao = run_method(method, hit, camera, normals_mode)
+    floor, contact = analytic.floor_and_contact(camera, hit)
     assert np.median(ao[floor]) >= 0.98
     assert ao[floor & contact].mean() < np.median(ao[floor]) - 0.1
+    return floor, contact
 
 
-def test_gtao_pixels_without_a_surface_never_occlude():
-    """The crease with its wall replaced by every kind of no-surface pixel: the floor is open, the wall 1."""
+@pytest.mark.parametrize("normals_mode", NORMAL_MODES)
+def test_gtao_sphere_darkens_the_floor_under_its_contact(normals_mode):
+    floor, contact = check_sphere_contact(gtao, normals_mode)
+    assert (floor & contact).sum() >= 4
+
+
+def crease_without_its_wall():
+    """``(camera, depth, normals, wall)``: the crease with its wall's pixels made every kind of no-surface pixel
+    (inf, NaN, 0, negative) in turn."""
     camera = ANALYTIC_PERSPECTIVE
     hit = analytic.crease(camera, tilt=10.0)
     depth, normals = hit.float32()
     wall = np.abs(hit.normals[..., 2]) > np.abs(hit.normals[..., 1])
     kinds = np.array([np.inf, np.nan, 0.0, -2.0], np.float32)
     depth[wall] = kinds[np.arange(wall.sum()) % 4]
+    return camera, depth, normals, wall
+
+
+def test_gtao_pixels_without_a_surface_never_occlude():
+    """The crease with its wall replaced by every kind of no-surface pixel: the floor is open, the wall 1."""
+    camera, depth, normals, wall = crease_without_its_wall()
     for given_normals in (normals, None):
         for blur in (False, True):
             ao = gtao(depth, camera, normals=given_normals, blur=blur)
@@ -221,8 +220,6 @@ def test_gtao_pixels_without_a_surface_never_occlude():
 
 # ---- properties -----------------------------------------------------------------------
 
-INVALID = (np.inf, np.nan, 0.0, -1.0, -np.inf)
-
 
 @st.composite
 def random_scenes(draw):
@@ -230,14 +227,16 @@ def random_scenes(draw):
     rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
     near, far = draw(st.floats(0.05, 5.0)), draw(st.floats(6.0, 200.0))
     depth = rng.uniform(near, far, (height, width))
-    holes = rng.random((height, width)) < draw(st.floats(0.0, 0.5))
-    depth[holes] = rng.choice(INVALID, holes.sum())
-    if draw(st.booleans()):
-        camera = ibao_cl.Camera.from_fov(width, height, draw(st.floats(10.0, 120.0)))
-    else:
-        camera = ibao_cl.Camera.orthographic(width, height, draw(st.floats(0.5, 50.0)))
+    camera = holes_and_camera(draw, rng, depth)
     normals = rng.normal(size=(height, width, 3)) if draw(st.booleans()) else None
     return depth.astype(np.float32), camera, normals
+
+
+def assert_accessibility(ao, depth):
+    """``ao`` is an accessibility image of ``depth``'s shape, exactly 1 where ``depth`` has no surface."""
+    assert ao.dtype == np.float32 and ao.shape == depth.shape
+    assert np.all(np.isfinite(ao)) and ao.min() >= 0.0 and ao.max() <= 1.0
+    assert np.all(ao[~((depth > 0) & np.isfinite(depth))] == 1.0)
 
 
 PROPERTY_SETTINGS = settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -249,19 +248,12 @@ PROPERTY_SETTINGS = settings(max_examples=30, deadline=None, suppress_health_che
 def test_gtao_is_accessibility_and_empty_pixels_are_open(scene, radius, samples, power, blur):
     depth, camera, normals = scene
     ao = gtao(depth, camera, normals=normals, radius=radius, samples=samples, power=power, blur=blur)
-    assert ao.dtype == np.float32 and ao.shape == depth.shape
-    assert np.all(np.isfinite(ao)) and ao.min() >= 0.0 and ao.max() <= 1.0
-    assert np.all(ao[~((depth > 0) & np.isfinite(depth))] == 1.0)
+    assert_accessibility(ao, depth)
     assert np.array_equal(ao, gtao(depth, camera, normals=normals, radius=radius, samples=samples, power=power,
                                    blur=blur))
 
 
 # ---- traces ---------------------------------------------------------------------------
-
-def trace_inputs(scene, camera):
-    depth, normals = TRACE_SCENES[scene](camera).float32()
-    return depth, normals, twins.pack_normals(depth, normals, camera)
-
 
 def traced_run(kernel, depth, camera, normals, params, local_size=(8, 8)):
     """One traced launch as the profiler makes it (one pixel per work-item): (trace rows, output, global size)."""
@@ -269,29 +261,26 @@ def traced_run(kernel, depth, camera, normals, params, local_size=(8, 8)):
     return run.trace, run.output, run.global_size
 
 
-def check_trace(trace, record, global_size, camera):
-    expected = twins_horizon.expected_slot_trace(record, global_size)
-    assert np.all((trace["x"] >= 0) & (trace["x"] < camera.width))
-    assert np.all((trace["y"] >= 0) & (trace["y"] < camera.height))
-    assert trace.size == expected.size
-    for field in trace.dtype.names:
-        assert np.array_equal(trace[field], expected[field]), field
+def check_trace(method, params_class, twin, scene, camera, local_size, **keywords):
+    """The traced raw pass of ``method`` at ``keywords`` on a trace scene: its fetches are the twin's, slot for
+    slot, and its output is the twin's and the untraced raw pass's."""
+    depth, normals, packed = trace_inputs(scene, camera)
+    params = params_class.check(**keywords)
+    trace, output, global_size = traced_run(f"{method.__name__}-raw", depth, camera, normals, params,
+                                            local_size)
+    record = []
+    expected = twin(depth, camera, packed, params, record=record)
+    twins.assert_trace(trace, twins_horizon.expected_slot_trace(record, global_size), camera)
+    assert np.array_equal(output, expected)
+    untraced = method(depth, camera, normals=normals, **keywords, blur=False)
+    assert np.array_equal(output, untraced)
 
 
 @pytest.mark.parametrize("scene", TRACE_SCENES)
 @pytest.mark.parametrize("camera", [TRACE_CAMERA, TRACE_ORTHO], ids=["perspective", "orthographic"])
 @pytest.mark.parametrize("local_size", [(8, 8), (16, 4)])
 def test_gtao_trace(scene, camera, local_size):
-    depth, normals, packed = trace_inputs(scene, camera)
-    params = GTAOParams.check(radius=1.2, samples=12, steps=3)
-    trace, output, global_size = traced_run("gtao-raw", depth, camera, normals, params,
-                                            local_size)
-    record = []
-    twin = twins_horizon.gtao(depth, camera, packed, params, record=record)
-    check_trace(trace, record, global_size, camera)
-    assert np.array_equal(output, twin)
-    untraced = gtao(depth, camera, normals=normals, radius=1.2, samples=12, steps=3, blur=False)
-    assert np.array_equal(output, untraced)
+    check_trace(gtao, GTAOParams, twins_horizon.gtao, scene, camera, local_size, radius=1.2, samples=12, steps=3)
 
 
 def test_gtao_fetch_slots_are_the_promised_ones():
@@ -310,6 +299,13 @@ def test_gtao_fetch_slots_are_the_promised_ones():
 
 
 # ---- arguments -------------------------------------------------------------------------
+
+def assert_refused(method, kwargs, message):
+    """``method`` on an 8 x 8 view refuses ``kwargs`` with an InputError matching ``message``."""
+    depth = np.full((8, 8), 2.0, np.float32)
+    with pytest.raises(InputError, match=message):
+        method(depth, ibao_cl.Camera.from_fov(8, 8, 60.0), **kwargs)
+
 
 def test_samples_split_into_slices_and_steps():
     assert split_samples(16) == (1, 8)
@@ -336,9 +332,7 @@ def test_samples_split_into_slices_and_steps():
     (dict(tile=16), "tile"),
 ])
 def test_bad_gtao_parameters(kwargs, message):
-    depth = np.full((8, 8), 2.0, np.float32)
-    with pytest.raises(InputError, match=message):
-        gtao(depth, ibao_cl.Camera.from_fov(8, 8, 60.0), **kwargs)
+    assert_refused(gtao, kwargs, message)
 
 
 @pytest.mark.parametrize("kwargs", [dict(samples=16.0), dict(steps="2"), dict(radius="1"), dict(tile=True)])

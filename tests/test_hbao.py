@@ -12,6 +12,7 @@
   the estimate itself, planes still open, its argument errors.
 """
 
+import functools
 import math
 
 import numpy as np
@@ -24,7 +25,8 @@ import twins_hbao
 from ibao_cl.errors import InputError
 from ibao_cl.hbao import HBAOParams, direction_table, enqueue_hbao, hbao_trace_stride, noise_tile
 from ibao_cl.profiler.trace import trace_kernel
-from twin_scenes import ORTHOGRAPHIC, PERSPECTIVE, SCENES, TRACE_SCENES, bumpy, frame_and_normals, run_pass
+from twin_scenes import ORTHOGRAPHIC, PERSPECTIVE, SCENES, TRACE_SCENES, bumpy, every_scene, kernel_output, scene_inputs
+from twin_scenes import check_power_darkens_monotonically
 from twin_scenes import TRACE_ORTHOGRAPHIC as TRACE_ORTHO
 from twin_scenes import TRACE_PERSPECTIVE as TRACE_CAMERA
 
@@ -42,12 +44,6 @@ PARAMS = [
 ]
 
 
-def _inputs(scene, camera, given):
-    tilt = 30.0 if camera.is_orthographic else 8.0
-    depth, normals = SCENES[scene](camera, tilt=tilt).float32()
-    return depth, (normals if given else None)
-
-
 def _params(samples, directions, radius, bias, falloff, strength):
     return HBAOParams.check(radius=radius, samples=samples, directions=directions, bias=bias, falloff=falloff,
                             strength=strength, seed=5)
@@ -62,9 +58,7 @@ def _twin(depth, camera, packed, params, record=None):
     )
 
 
-def _kernel(depth, camera, normals, params, lanes=None):
-    frame, packed = frame_and_normals(depth, camera, normals, lanes=lanes)
-    return run_pass(frame, enqueue_hbao, params, tag="test:hbao"), packed
+_kernel = functools.partial(kernel_output, enqueue_hbao, tag="test:hbao")
 
 
 # ---- the kernel is its twin ----------------------------------------------------------------------
@@ -77,12 +71,7 @@ def _kernel(depth, camera, normals, params, lanes=None):
 def test_hbao_matches_twin(setting, camera, given, lanes):
     params = _params(*setting)
     worst = 0.0
-    for scene in SCENES:
-        depth, normals = _inputs(scene, camera, given)
-        kernel, packed = _kernel(depth, camera, normals, params, lanes)
-        twin = _twin(depth, camera, packed, params)
-        assert kernel.dtype == np.float32 and kernel.shape == depth.shape
-        assert np.all(np.isfinite(kernel)) and kernel.min() >= 0.0 and kernel.max() <= 1.0
+    for scene, kernel, twin in every_scene(enqueue_hbao, _twin, params, camera, given, lanes, tag="test:hbao"):
         diff = np.abs(kernel.astype(np.float64) - twin)
         assert diff.max() <= TOLERANCE, f"{scene}: max |kernel - twin| = {diff.max():.3g}"
         worst = max(worst, float(diff.max()))
@@ -109,7 +98,7 @@ def test_hbao_power_matches_twin_bit_for_bit(power, camera, given):
     params = HBAOParams.check(radius=1.2, samples=13, directions=4, bias=0.1, falloff=0.3, strength=1.3, seed=5,
                               power=power)
     for scene in SCENES:
-        depth, normals = _inputs(scene, camera, given)
+        depth, normals = scene_inputs(scene, camera, given)
         kernel, packed = _kernel(depth, camera, normals, params)
         twin = _twin(depth, camera, packed, params)
         assert np.array_equal(kernel.view(np.uint32), twin.view(np.uint32)), scene
@@ -131,7 +120,7 @@ def test_power_one_is_the_estimate_itself():
     """power = 1 multiplies A by nothing but 1.0: the output before the exponent existed, bit for bit."""
     x = np.random.default_rng(4).uniform(0.0, 1.0, 100_000).astype(np.float32)
     assert np.array_equal(twins.final_power(x, 1.0).view(np.uint32), x.view(np.uint32))
-    depth, normals = _inputs("bumpy", PERSPECTIVE, True)
+    depth, normals = scene_inputs("bumpy", PERSPECTIVE, True)
     params = HBAOParams.check(strength=1.0, power=1)  # the pre-exponent defaults
     kernel, packed = _kernel(depth, PERSPECTIVE, normals, params)
     assert np.array_equal(kernel.view(np.uint32), _twin(depth, PERSPECTIVE, packed, params).view(np.uint32))
@@ -140,15 +129,7 @@ def test_power_one_is_the_estimate_itself():
 
 
 def test_power_darkens_monotonically():
-    depth, normals = _inputs("bumpy", PERSPECTIVE, True)
-    empty = ~((depth > 0) & (depth < np.inf))
-    previous = None
-    for power in (0.5, 1.0, 1.5, 2.0, 4.0):
-        ao = ibao_cl.hbao(depth, PERSPECTIVE, normals=normals, power=power, blur=False)
-        assert np.all(ao[empty] == 1.0) and ao.min() >= 0.0 and ao.max() <= 1.0
-        if previous is not None:
-            assert np.all(ao <= previous)
-        previous = ao
+    check_power_darkens_monotonically(ibao_cl.hbao)
 
 
 def test_polynomial_arctangent():
@@ -173,11 +154,7 @@ CAMERAS = [ibao_cl.Camera.from_fov(96, 72, 60.0), ibao_cl.Camera.orthographic(96
 @pytest.mark.parametrize("camera", CAMERAS, ids=["perspective", "orthographic"])
 @pytest.mark.parametrize("scene", ["facing", "inclined-30", "inclined-50", "inclined-70"])
 def test_planes_are_open(scene, camera, given, blur):
-    if scene == "facing":
-        hit = analytic.facing_plane(camera)
-    else:
-        hit = analytic.inclined_plane(camera, angle_deg=float(scene.split("-")[1]), tilt=10.0)
-    depth, normals = hit.float32()
+    depth, normals = analytic.named_plane(scene, camera).float32()
     ao = ibao_cl.hbao(depth, camera, normals=normals if given else None, blur=blur)
     assert np.isfinite(depth).mean() > 0.5
     assert ao.dtype == np.float32 and ao.shape == depth.shape
@@ -203,9 +180,7 @@ def test_sphere_darkens_the_floor_under_its_contact(given):
     hit = analytic.sphere_on_plane(camera)
     depth, normals = hit.float32()
     ao = ibao_cl.hbao(depth, camera, normals=normals if given else None)
-    points = camera.unproject(np.where(np.isfinite(hit.depth), hit.depth, 0.0))
-    floor = np.isfinite(hit.depth) & (np.abs(points[..., 1] + 1.0) < 1e-6)
-    contact = np.linalg.norm(points - np.array([0.0, -1.0, -4.0]), axis=-1) < 0.3
+    floor, contact = analytic.floor_and_contact(camera, hit)
     assert (floor & contact).sum() >= 4
     assert np.median(ao[floor]) >= 0.98
     assert ao[floor & contact].mean() < np.median(ao[floor]) - 0.2
@@ -308,7 +283,7 @@ def test_random_depth_stays_finite_and_in_range():
 
 
 def test_deterministic():
-    depth, normals = _inputs("sphere", PERSPECTIVE, True)
+    depth, normals = scene_inputs("sphere", PERSPECTIVE, True)
     first = ibao_cl.hbao(depth, PERSPECTIVE, normals=normals)
     assert np.array_equal(first, ibao_cl.hbao(depth, PERSPECTIVE, normals=normals))
     assert not np.array_equal(first, ibao_cl.hbao(depth, PERSPECTIVE, normals=normals, seed=9))
@@ -332,12 +307,7 @@ def test_hbao_trace(scene, camera, local_size, setting):
     trace, output, global_size = trace_hbao(depth, camera, normals, params, local_size)
     record = []
     twin = _twin(depth, camera, twins.pack_normals(depth, normals, camera), params, record=record)
-    expected = twins_hbao.expected_trace(record, global_size)
-    assert np.all((trace["x"] >= 0) & (trace["x"] < camera.width))
-    assert np.all((trace["y"] >= 0) & (trace["y"] < camera.height))
-    assert trace.size == expected.size
-    for field in ("item", "fetch", "x", "y", "buffer"):
-        assert np.array_equal(trace[field], expected[field]), field
+    twins.assert_trace(trace, twins_hbao.expected_trace(record, global_size), camera)
     assert np.array_equal(output, twin)
     untraced = ibao_cl.hbao(depth, camera, normals=normals, blur=False, radius=params.radius,
                             samples=params.samples, directions=params.directions, bias=params.bias,
@@ -370,7 +340,7 @@ def test_fetch_slots():
     {"power": math.inf},
 ])
 def test_bad_arguments_raise_input_errors(kwargs):
-    depth, _ = _inputs("facing", PERSPECTIVE, False)
+    depth, _ = scene_inputs("facing", PERSPECTIVE, False)
     with pytest.raises(InputError):
         ibao_cl.hbao(depth, PERSPECTIVE, **kwargs)
 
@@ -378,7 +348,7 @@ def test_bad_arguments_raise_input_errors(kwargs):
 @pytest.mark.parametrize("kwargs", [{"samples": 16.0}, {"directions": "2"}, {"radius": "1"}, {"bias": True},
                                     {"power": "1"}, {"power": True}, {"power": None}])
 def test_bad_argument_types(kwargs):
-    depth, _ = _inputs("facing", PERSPECTIVE, False)
+    depth, _ = scene_inputs("facing", PERSPECTIVE, False)
     with pytest.raises(TypeError):
         ibao_cl.hbao(depth, PERSPECTIVE, **kwargs)
 

@@ -365,6 +365,16 @@ def slow_writer():
         child.stdout.close()
 
 
+@pytest.fixture
+def overwriting(tmp_path, ao, slow_writer):
+    """``(target, its bytes, child)``: ``ao`` written to ``tmp_path/ao.pfm``, then a SLOW_WRITER child stopped
+    mid-way through overwriting it."""
+    target = tmp_path / "ao.pfm"
+    ibio.write_image(target, ao)
+    before = target.read_bytes()
+    return target, before, slow_writer(target)
+
+
 def dead_pid() -> int:
     """The pid of a process that has ended (and been reaped)."""
     child = subprocess.Popen([sys.executable, "-c", "pass"])
@@ -377,11 +387,8 @@ def temporary_name(target, pid, host=None, token="0badcafe"):
 
 
 @pytest.mark.skipif(os.name != "posix", reason="POSIX signals")
-def test_sigterm_mid_write_removes_the_temporary_and_keeps_the_old_file(tmp_path, ao, slow_writer):
-    target = tmp_path / "ao.pfm"
-    ibio.write_image(target, ao)
-    before = target.read_bytes()
-    child = slow_writer(target)
+def test_sigterm_mid_write_removes_the_temporary_and_keeps_the_old_file(tmp_path, ao, overwriting):
+    target, before, child = overwriting
     full = len(b"Pf\n2048 2048\n-1.0\n") + 4 * 2048 * 2048
     assert [os.path.getsize(tmp_path / name) for name in leftovers(tmp_path)] == [full]  # mid-write
     child.send_signal(signal.SIGTERM)
@@ -391,11 +398,8 @@ def test_sigterm_mid_write_removes_the_temporary_and_keeps_the_old_file(tmp_path
 
 
 @pytest.mark.skipif(os.name != "posix", reason="POSIX signals")
-def test_what_sigkill_leaves_is_removed_by_the_next_write(tmp_path, ao, slow_writer):
-    target = tmp_path / "ao.pfm"
-    ibio.write_image(target, ao)
-    before = target.read_bytes()
-    child = slow_writer(target)
+def test_what_sigkill_leaves_is_removed_by_the_next_write(tmp_path, ao, overwriting):
+    target, before, child = overwriting
     child.kill()
     child.wait(timeout=30)
     assert len(leftovers(tmp_path)) == 1 and target.read_bytes() == before  # SIGKILL cannot be handled

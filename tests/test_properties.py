@@ -5,8 +5,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import ibao_cl
-
-INVALID = (np.inf, np.nan, 0.0, -1.0, -np.inf)
+from twin_scenes import INVALID, holes_and_camera
 
 # Few distinct sample counts: each builds its own program once per session.
 SAMPLES = st.sampled_from([1, 3, 8, 16])
@@ -27,12 +26,7 @@ def scenes(draw):
     else:
         y, x = np.mgrid[0:height, 0:width]
         depth = near + (far - near) * (0.5 + 0.5 * np.sin(x / 3.0) * np.cos(y / 4.0))
-    holes = rng.random((height, width)) < draw(st.floats(0.0, 0.5))
-    depth[holes] = rng.choice(INVALID, holes.sum())
-    if draw(st.booleans()):
-        camera = ibao_cl.Camera.from_fov(width, height, draw(st.floats(10.0, 120.0)))
-    else:
-        camera = ibao_cl.Camera.orthographic(width, height, draw(st.floats(0.5, 50.0)))
+    camera = holes_and_camera(draw, rng, depth)
     normals = None
     if draw(st.booleans()):
         normals = rng.normal(size=(height, width, 3))

@@ -26,18 +26,12 @@ from ibao_cl.errors import InputError, InputTypeError
 from ibao_cl.hbao import noise_tile
 from ibao_cl.profiler.trace import trace_kernel
 from ibao_cl.ssrt import SSRTParams, enqueue_ssrt, ray_table, ssrt_trace_stride
-from twin_scenes import ORTHOGRAPHIC, PERSPECTIVE, SCENES, TRACE_SCENES, frame_and_normals, run_pass
+from twin_scenes import ORTHOGRAPHIC, PERSPECTIVE, TRACE_SCENES, every_scene, scene_inputs
 from twin_scenes import TRACE_ORTHOGRAPHIC as TRACE_ORTHO
 from twin_scenes import TRACE_PERSPECTIVE as TRACE_CAMERA
 
 #: (rays, steps, radius, thickness): few rays and steps (the twin loops over both), a long thin march.
 PARAMS = [(8, 6, 1.0, 0.5), (5, 11, 0.7, 0.05)]
-
-
-def _inputs(scene, camera, given):
-    tilt = 30.0 if camera.is_orthographic else 8.0
-    depth, normals = SCENES[scene](camera, tilt=tilt).float32()
-    return depth, (normals if given else None)
 
 
 def _params(rays, steps, radius, thickness):
@@ -50,9 +44,6 @@ def _twin(depth, camera, packed, params, record=None):
                            record=record)
 
 
-def _kernel(depth, camera, normals, params, lanes=None):
-    frame, packed = frame_and_normals(depth, camera, normals, lanes=lanes)
-    return run_pass(frame, enqueue_ssrt, params, tag="test:ssrt"), packed
 
 
 @pytest.mark.parametrize("lanes", [1, 4, 8, 16])
@@ -61,12 +52,7 @@ def _kernel(depth, camera, normals, params, lanes=None):
 @pytest.mark.parametrize("setting", PARAMS, ids=["short", "thin"])
 def test_ssrt_matches_twin_bit_for_bit(setting, camera, given, lanes):
     params = _params(*setting)
-    for scene in SCENES:
-        depth, normals = _inputs(scene, camera, given)
-        kernel, packed = _kernel(depth, camera, normals, params, lanes)
-        twin = _twin(depth, camera, packed, params)
-        assert kernel.dtype == np.float32 and kernel.shape == depth.shape
-        assert np.all(np.isfinite(kernel)) and kernel.min() >= 0.0 and kernel.max() <= 1.0
+    for scene, kernel, twin in every_scene(enqueue_ssrt, _twin, params, camera, given, lanes, tag="test:ssrt"):
         mismatch = kernel != twin
         assert not mismatch.any(), f"{scene}: {mismatch.sum()} pixels differ, first at {np.argwhere(mismatch)[0]}"
 
@@ -84,7 +70,7 @@ def test_ray_table_is_cosine_weighted_and_stratified():
 @pytest.mark.parametrize("camera", [PERSPECTIVE, ORTHOGRAPHIC], ids=["perspective", "orthographic"])
 @pytest.mark.parametrize("scene", ["facing", "inclined"])
 def test_planes_are_open(scene, camera):
-    depth, normals = _inputs(scene, camera, True)
+    depth, normals = scene_inputs(scene, camera, True)
     ao = ibao_cl.ssrt(depth, camera, normals=normals, radius=1.0)
     assert ao.min() == 1.0
 
@@ -159,7 +145,7 @@ def test_ssrt_trace(scene, camera):
 
 
 def test_a_reference_method_ignores_samples():
-    depth, normals = _inputs("sphere", PERSPECTIVE, True)
+    depth, normals = scene_inputs("sphere", PERSPECTIVE, True)
     method = methods.method("ssrt")
     assert method.reference and not any(m.reference for name, m in methods.METHODS.items() if name != "ssrt")
     at_8 = method.run(depth, PERSPECTIVE, normals, radius=1.0, samples=8, rays=8, steps=6)
@@ -175,14 +161,14 @@ def test_a_reference_method_ignores_samples():
     ({"thickness": math.nan}, "thickness"), ({"tile": 0}, "tile"), ({"seed": -1}, "seed"),
 ])
 def test_bad_arguments_raise_input_errors(kwargs, words):
-    depth, _ = _inputs("facing", PERSPECTIVE, True)
+    depth, _ = scene_inputs("facing", PERSPECTIVE, True)
     with pytest.raises(InputError, match=words):
         ibao_cl.ssrt(depth, PERSPECTIVE, **kwargs)
 
 
 @pytest.mark.parametrize("kwargs", [{"rays": 2.5}, {"steps": "8"}, {"thickness": "thin"}])
 def test_bad_argument_types(kwargs):
-    depth, _ = _inputs("facing", PERSPECTIVE, True)
+    depth, _ = scene_inputs("facing", PERSPECTIVE, True)
     with pytest.raises((InputError, InputTypeError)):
         ibao_cl.ssrt(depth, PERSPECTIVE, **kwargs)
 

@@ -26,28 +26,18 @@ from ibao_cl.ssao import SSAOParams, hemisphere_kernel, rotation_tile
 from twin_scenes import TRACE_ORTHOGRAPHIC as ORTHO
 from twin_scenes import TRACE_PERSPECTIVE as CAMERA
 from twin_scenes import TRACE_SCENES as SCENES
-
-
-def _inputs(scene, camera):
-    depth, normals = SCENES[scene](camera).float32()
-    return depth, normals, twins.pack_normals(depth, normals, camera)
+from twin_scenes import trace_inputs
 
 
 def _check(run, record, camera):
-    expected = twins_horizon.expected_slot_trace(record, run.global_size)
-    trace = run.trace
-    assert np.all((trace["x"] >= 0) & (trace["x"] < camera.width))
-    assert np.all((trace["y"] >= 0) & (trace["y"] < camera.height))
-    assert trace.size == expected.size
-    for field in ("item", "fetch", "x", "y", "buffer"):
-        assert np.array_equal(trace[field], expected[field]), field
+    twins.assert_trace(run.trace, twins_horizon.expected_slot_trace(record, run.global_size), camera)
 
 
 @pytest.mark.parametrize("scene", SCENES)
 @pytest.mark.parametrize("camera", [CAMERA, ORTHO], ids=["perspective", "orthographic"])
 @pytest.mark.parametrize("local_size", [(8, 8), (16, 4)])
 def test_ssao_trace(scene, camera, local_size):
-    depth, normals, packed = _inputs(scene, camera)
+    depth, normals, packed = trace_inputs(scene, camera)
     run = trace_kernel("ssao-raw", depth, camera, normals=normals, local_size=local_size, radius=1.0, samples=12, seed=3)
     record = []
     params = SSAOParams.check(radius=1.0, samples=12, seed=3)  # the library's defaults otherwise
@@ -63,7 +53,7 @@ def test_ssao_trace(scene, camera, local_size):
 @pytest.mark.parametrize("max_px,mip_levels", [(9.0, 0), (2.0, 3), (1.0, 7)])
 def test_ibao_trace(scene, camera, max_px, mip_levels):
     """Slot 2 + k is sample k's texel at its level: buffer 0 at level 0, buffer 2 + m at mip level m."""
-    depth, normals, packed = _inputs(scene, camera)
+    depth, normals, packed = trace_inputs(scene, camera)
     keywords = dict(radius=1.2, samples=10, max_radius_px=max_px, mip_levels=mip_levels)
     run = trace_kernel("ibao", depth, camera, normals=normals, **keywords)
     record = []
@@ -82,7 +72,7 @@ def test_ibao_trace(scene, camera, max_px, mip_levels):
 @pytest.mark.parametrize("scene", SCENES)
 @pytest.mark.parametrize("radius,normal_power", [(2, 0), (1, 3)])
 def test_bilateral_trace(scene, radius, normal_power):
-    depth, normals, packed = _inputs(scene, CAMERA)
+    depth, normals, packed = trace_inputs(scene, CAMERA)
     noisy = np.random.default_rng(4).uniform(0, 1, depth.shape).astype(np.float32)
     run = trace_kernel("bilateral", depth, CAMERA, normals=normals, ao=noisy, blur_radius=radius,
                        normal_power=normal_power, radius=0.7, samples=8)  # the AO radius does not apply
@@ -95,7 +85,7 @@ def test_bilateral_trace(scene, radius, normal_power):
 
 @pytest.mark.parametrize("scene", SCENES)
 def test_prepass_traces(scene):
-    depth, normals, packed = _inputs(scene, CAMERA)
+    depth, normals, packed = trace_inputs(scene, CAMERA)
     record = []
     twins.reconstruct_normals(depth, CAMERA, record=record)
     run = trace_kernel("normals", depth, CAMERA)
@@ -112,7 +102,7 @@ def test_prepass_traces(scene):
 def test_packed_surfel_prepass_is_the_twins_words(scene):
     """Packed surfels: the same fetches, and words whose decoded depth and area are the twin's bits (the
     decoding is one-to-one on surfaces, and both are 0 elsewhere)."""
-    depth, normals, packed = _inputs(scene, CAMERA)
+    depth, normals, packed = trace_inputs(scene, CAMERA)
     record = []
     want = twins.ibao_surfels(depth, CAMERA, packed, record=record, surfel_format="packed")
     run = trace_kernel("ibao-surfels", depth, CAMERA, normals=normals, surfel_format="packed")
@@ -127,7 +117,7 @@ def test_packed_surfel_prepass_is_the_twins_words(scene):
 def test_mip_pass_trace(scene, surfel_format):
     """ibao-mip: each level-1 texel reads its four children of level 0 (fewer on the odd last row and
     column); its output is level 1, the twin's bits (packed: its words decoded)."""
-    depth, normals, packed = _inputs(scene, CAMERA)
+    depth, normals, packed = trace_inputs(scene, CAMERA)
     run = trace_kernel("ibao-mip", depth, CAMERA, normals=normals, mip_levels=1, surfel_format=surfel_format)
     record = []
     level_0 = twins.ibao_surfels(depth, CAMERA, packed, surfel_format=surfel_format)
@@ -141,7 +131,7 @@ def test_mip_pass_trace(scene, surfel_format):
 
 
 def test_mip_pass_needs_a_chain():
-    depth, normals, _ = _inputs("sphere", CAMERA)
+    depth, normals, _ = trace_inputs("sphere", CAMERA)
     with pytest.raises(ibao_cl.InputError, match="mip_levels >= 1"):
         trace_kernel("ibao-mip", depth, CAMERA, normals=normals, mip_levels=0)
 
@@ -149,7 +139,7 @@ def test_mip_pass_needs_a_chain():
 @pytest.mark.parametrize("scene", SCENES)
 def test_local_tile_with_the_mip_chain_is_the_same_ao(scene):
     """The tile holds level 0; samples on coarser levels read global memory, at slots after the tile's."""
-    depth, normals, packed = _inputs(scene, CAMERA)
+    depth, normals, packed = trace_inputs(scene, CAMERA)
     params = dict(radius=1.2, samples=10, max_radius_px=2.0, mip_levels=3)
     tiled = trace_kernel("ibao-tiled", depth, CAMERA, normals=normals, **params)
     plain = trace_kernel("ibao", depth, CAMERA, normals=normals, **params)
@@ -171,7 +161,7 @@ def test_a_trace_larger_than_its_words_can_name_is_refused():
 
 def test_fetch_counts_are_the_promised_ones():
     """Empty pixels fetch their depth only; SSAO fetches at most 2 + N, IBAO ("solid") 2 + N."""
-    depth, normals, _ = _inputs("random-1", CAMERA)
+    depth, normals, _ = trace_inputs("random-1", CAMERA)
     empty = ~np.isfinite(depth)
     for kernel in ("ssao-raw", "ibao"):
         run = trace_kernel(kernel, depth, CAMERA, normals=normals, samples=12)
@@ -185,7 +175,7 @@ def test_fetch_counts_are_the_promised_ones():
 @pytest.mark.parametrize("local_size", [(8, 8), (16, 4)])
 def test_ibao_local_tile_is_the_same_ao_and_traces_its_tile(scene, local_size):
     """The GPU variant reads its samples from a local-memory tile: same bits; its global reads are the tile's."""
-    depth, normals, packed = _inputs(scene, CAMERA)
+    depth, normals, packed = trace_inputs(scene, CAMERA)
     params = dict(radius=1.2, samples=10, max_radius_px=5.0, mip_levels=0)
     run = trace_kernel("ibao-tiled", depth, CAMERA, normals=normals, local_size=local_size, **params)
     plain = trace_kernel("ibao", depth, CAMERA, normals=normals, local_size=local_size, **params)
@@ -264,7 +254,7 @@ def test_a_forced_local_tile_too_large_for_local_memory_is_a_resource_error():
 
 def test_a_local_tile_wider_than_the_image_is_the_image_same_bits():
     """The apron never exceeds the image's larger side (the whole image is then in every tile)."""
-    depth, normals, _ = _inputs("sphere", CAMERA)
+    depth, normals, _ = trace_inputs("sphere", CAMERA)
     params = dict(radius=40.0, samples=10, max_radius_px=500.0)  # regions far wider than the 37 x 23 view
     tiled = trace_kernel("ibao-tiled", depth, CAMERA, normals=normals, local_size=(8, 8), **params)
     plain = trace_kernel("ibao", depth, CAMERA, normals=normals, local_size=(8, 8), **params)
@@ -277,7 +267,7 @@ def test_cpus_never_take_the_local_tile():
     from ibao_cl.frame import upload_frame
     from ibao_cl.ibao import tile_apron
 
-    depth, normals, _ = _inputs("sphere", CAMERA)
+    depth, normals, _ = trace_inputs("sphere", CAMERA)
     for lanes in (None, 1):
         frame = upload_frame(depth, CAMERA, normals, lanes=lanes)
         assert tile_apron(frame, IBAOParams.check(max_radius_px=2.0, samples=64)) == 0
@@ -407,7 +397,7 @@ def _deinterleave_record(ao, depth, axis):
 @pytest.mark.parametrize("local_size", [(8, 8), (16, 4)])
 def test_deinterleave_traces(scene, local_size):
     """IBAO's de-interleaving passes: their traces slot by slot, and rows then columns is the twin's filter."""
-    depth, normals, _ = _inputs(scene, CAMERA)
+    depth, normals, _ = trace_inputs(scene, CAMERA)
     noisy = np.random.default_rng(8).uniform(0, 1, depth.shape).astype(np.float32)
     noisy[~twins.has_surface(depth)] = 1.0
     rows = trace_kernel("ibao-deinterleave-rows", depth, CAMERA, normals=normals, ao=noisy, local_size=local_size)
@@ -420,6 +410,6 @@ def test_deinterleave_traces(scene, local_size):
 
 def test_deinterleave_defaults_to_the_pipeline():
     """Without ``ao`` the passes filter what ibao() samples: columns of rows of the raw pass is ibao()'s AO."""
-    depth, normals, _ = _inputs("sphere", CAMERA)
+    depth, normals, _ = trace_inputs("sphere", CAMERA)
     columns = trace_kernel("ibao-deinterleave-columns", depth, CAMERA, normals=normals, samples=8)
     assert np.array_equal(columns.output, ibao_cl.ibao(depth, CAMERA, normals=normals, samples=8))

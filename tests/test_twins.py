@@ -11,16 +11,10 @@ from ibao_cl.errors import InputError
 from ibao_cl.bilateral import BilateralParams, enqueue_bilateral, spatial_weights
 from ibao_cl.ibao import IBAOParams, enqueue_ibao, disk_pattern
 from ibao_cl.ssao import SSAOParams, enqueue_ssao, hemisphere_kernel, rotation_tile
-from twin_scenes import ORTHOGRAPHIC, PERSPECTIVE, SCENES, bumpy, frame_and_normals, run_pass
+from twin_scenes import (CASES, PERSPECTIVE, SCENES, bumpy, camera_of, check_power_darkens_monotonically,
+                         frame_and_normals, run_pass, scene_inputs)
 
 TOLERANCE = 1e-4
-
-
-def _inputs(scene, camera, given_normals):
-    """Depth (and normals) of a scene; the orthographic camera looks down on it by 30 degrees."""
-    tilt = 30.0 if camera.is_orthographic else 8.0
-    depth, normals = SCENES[scene](camera, tilt=tilt).float32()
-    return depth, (normals if given_normals else None)
 
 
 def _assert_close(kernel, twin):
@@ -30,17 +24,10 @@ def _assert_close(kernel, twin):
     assert diff.max() <= TOLERANCE, f"max |kernel - twin| = {diff.max():.3g} at {np.unravel_index(diff.argmax(), diff.shape)}"
 
 
-CASES = [(s, c, g) for s in SCENES for c in ("perspective", "orthographic") for g in (False, True)]
-
-
-def _camera(kind):
-    return PERSPECTIVE if kind == "perspective" else ORTHOGRAPHIC
-
-
 @pytest.mark.parametrize("scene,kind,given", CASES)
 def test_normals_match_twin(scene, kind, given):
-    camera = _camera(kind)
-    depth, normals = _inputs(scene, camera, given)
+    camera = camera_of(kind)
+    depth, normals = scene_inputs(scene, camera, given)
     _, packed = frame_and_normals(depth, camera, normals)
     twin = twins.packed_normals(depth, camera, normals)
     decoded_kernel, decoded_twin = np.stack(twins.oct_decode(packed), -1), np.stack(twins.oct_decode(twin), -1)
@@ -59,8 +46,8 @@ def test_reconstructed_normals_are_exact_on_planes():
 @pytest.mark.parametrize("scene,kind,given", CASES)
 @pytest.mark.parametrize("samples,radius", [(8, 0.7), (16, 1.5)])
 def test_ssao_matches_twin(scene, kind, given, samples, radius):
-    camera = _camera(kind)
-    depth, normals = _inputs(scene, camera, given)
+    camera = camera_of(kind)
+    depth, normals = scene_inputs(scene, camera, given)
     frame, packed = frame_and_normals(depth, camera, normals)
     params = SSAOParams.check(radius=radius, samples=samples, bias=None, intensity=1.3, tile=4, seed=7)
     kernel = run_pass(frame, enqueue_ssao, params)
@@ -78,8 +65,8 @@ POWERS = [0.125, 0.5, 0.875, 1.25, 1.375, 2.0, 2.625, 3.75, 8.0]
 @pytest.mark.parametrize("scene,kind,given", CASES)
 @pytest.mark.parametrize("power", [0.375, 1.625, 3.0])
 def test_ssao_power_matches_twin_bit_for_bit(scene, kind, given, power):
-    camera = _camera(kind)
-    depth, normals = _inputs(scene, camera, given)
+    camera = camera_of(kind)
+    depth, normals = scene_inputs(scene, camera, given)
     frame, packed = frame_and_normals(depth, camera, normals)
     params = SSAOParams.check(radius=1.2, samples=12, bias=None, intensity=1.3, tile=4, seed=7, power=power)
     kernel = run_pass(frame, enqueue_ssao, params)
@@ -109,7 +96,7 @@ def test_ssao_power_one_is_the_estimate_itself():
     x[:3] = (0.0, 1.0, np.float32(1e-30))
     assert np.array_equal(twins.final_power(x, 1.0).view(np.uint32), x.view(np.uint32))
     camera = PERSPECTIVE
-    depth, normals = _inputs("bumpy", camera, True)
+    depth, normals = scene_inputs("bumpy", camera, True)
     frame, packed = frame_and_normals(depth, camera, normals)
     params = SSAOParams.check(radius=1.5, samples=16, intensity=2.0, power=1)
     kernel = run_pass(frame, enqueue_ssao, params)
@@ -127,16 +114,7 @@ def test_ssao_power_one_is_the_estimate_itself():
 
 def test_ssao_power_darkens_monotonically():
     """A larger exponent never brightens a pixel, and pixels without a surface stay exactly 1."""
-    camera = PERSPECTIVE
-    depth, normals = _inputs("bumpy", camera, True)
-    empty = ~((depth > 0) & (depth < np.inf))
-    previous = None
-    for power in (0.5, 1.0, 1.5, 2.0, 4.0):
-        ao = ibao_cl.ssao(depth, camera, normals=normals, power=power, blur=False)
-        assert np.all(ao[empty] == 1.0) and ao.min() >= 0.0 and ao.max() <= 1.0
-        if previous is not None:
-            assert np.all(ao <= previous)
-        previous = ao
+    check_power_darkens_monotonically(ibao_cl.ssao)
 
 
 @pytest.mark.parametrize("power", [1.0, 2.0, 3.0])
@@ -144,10 +122,7 @@ def test_ssao_power_darkens_monotonically():
 @pytest.mark.parametrize("scene", ["facing", "inclined-30", "inclined-70"])
 def test_ssao_planes_stay_open_with_power(scene, blur, power):
     camera = Camera.from_fov(96, 72, 60.0)
-    if scene == "facing":
-        hit = analytic.facing_plane(camera)
-    else:
-        hit = analytic.inclined_plane(camera, angle_deg=float(scene.split("-")[1]), tilt=10.0)
+    hit = analytic.named_plane(scene, camera)
     depth, normals = hit.float32()
     for given in (normals, None):
         ao = ibao_cl.ssao(depth, camera, normals=given, power=power, blur=blur)
@@ -156,7 +131,7 @@ def test_ssao_planes_stay_open_with_power(scene, blur, power):
 
 @pytest.mark.parametrize("power", [0.0, -1.0, 8.125, 9.0, 1.1, 1.0625, 1e-9, float("nan"), float("inf")])
 def test_ssao_bad_power_raises_input_error(power):
-    depth, _ = _inputs("facing", PERSPECTIVE, False)
+    depth, _ = scene_inputs("facing", PERSPECTIVE, False)
     with pytest.raises(InputError, match="power"):
         ibao_cl.ssao(depth, PERSPECTIVE, power=power)
     with pytest.raises(InputError, match="power"):
@@ -165,7 +140,7 @@ def test_ssao_bad_power_raises_input_error(power):
 
 @pytest.mark.parametrize("power", ["1", True, None, [1.0]])
 def test_ssao_bad_power_type(power):
-    depth, _ = _inputs("facing", PERSPECTIVE, False)
+    depth, _ = scene_inputs("facing", PERSPECTIVE, False)
     with pytest.raises(TypeError):
         ibao_cl.ssao(depth, PERSPECTIVE, power=power)
 
@@ -175,8 +150,8 @@ def test_ssao_bad_power_type(power):
     (8, 0.8, 32.0, 7), (16, 1.5, 6.0, 0), (12, 1.0, 20.0, 0), (10, 1.2, 24.0, 7),
 ])
 def test_ibao_matches_twin(scene, kind, given, samples, radius, max_px, mip_levels):
-    camera = _camera(kind)
-    depth, normals = _inputs(scene, camera, given)
+    camera = camera_of(kind)
+    depth, normals = scene_inputs(scene, camera, given)
     frame, packed = frame_and_normals(depth, camera, normals)
     params = IBAOParams.check(radius=radius, samples=samples, max_radius_px=max_px, bias=0.1, strength=1.2,
                               mip_levels=mip_levels)
@@ -192,8 +167,8 @@ def test_ibao_matches_twin(scene, kind, given, samples, radius, max_px, mip_leve
     (2.0, 3, True, "packed"), (6.0, 0, False, "packed"), (4.0, 7, True, "packed"),
 ])
 def test_ibao_with_the_mip_chain_matches_twin(scene, kind, given, max_px, mip_levels, interleaved, surfel_format):
-    camera = _camera(kind)
-    depth, normals = _inputs(scene, camera, given)
+    camera = camera_of(kind)
+    depth, normals = scene_inputs(scene, camera, given)
     frame, packed = frame_and_normals(depth, camera, normals)
     params = IBAOParams.check(radius=1.3, samples=12, max_radius_px=max_px, mip_levels=mip_levels,
                               pattern="interleaved" if interleaved else "fixed", surfel_format=surfel_format)
@@ -268,7 +243,7 @@ def test_surfel_mip_chain_keeps_area_and_plane_depth():
 @pytest.mark.parametrize("radius,tolerance,normal_power", [(1, 0.1, 0), (2, 0.05, 0), (3, 0.2, 4)])
 def test_bilateral_matches_twin(scene, radius, tolerance, normal_power):
     camera = PERSPECTIVE
-    depth, _ = _inputs(scene, camera, False)
+    depth, _ = scene_inputs(scene, camera, False)
     frame, packed = frame_and_normals(depth, camera, None)
     rng = np.random.default_rng(3)
     noisy = rng.uniform(0.2, 1.0, depth.shape).astype(np.float32)

@@ -13,14 +13,13 @@ import ibao_cl
 import twins
 import twins_horizon
 from ibao_cl.bilateral import spatial_weights
-from ibao_cl.errors import InputError
 from ibao_cl.gtao import GTAOParams, gtao
 from ibao_cl.vbao import THICKNESS_FRACTION, VBAOParams, enqueue_vbao, vbao
-from test_gtao import (ANALYTIC_ORTHOGRAPHIC, ANALYTIC_PERSPECTIVE, CASES, LANES, NORMAL_MODES, ORTHOGRAPHIC,
-                       PERSPECTIVE, PLANES, PROPERTY_SETTINGS, TRACE_CAMERA, TRACE_ORTHO, TRACE_SCENES, bumpy,
-                       check_against_twin, check_crease, check_trace, plane_hit, random_scenes,
-                       run_method, scene_inputs, trace_inputs, traced_run)
-from twin_scenes import frame_and_normals, run_pass
+from test_gtao import (ANALYTIC_PERSPECTIVE, CAMERAS, NORMAL_MODES, PLANES, PROPERTY_SETTINGS, TRACE_CAMERA,
+                       TRACE_ORTHO, assert_accessibility, assert_refused, check_against_twin, check_crease,
+                       check_lane_counts_agree, check_sphere_contact, check_trace, crease_without_its_wall, random_scenes,
+                       run_method, traced_run)
+from twin_scenes import CASES, ORTHOGRAPHIC, PERSPECTIVE, TRACE_SCENES, frame_and_normals, scene_inputs, trace_inputs
 
 VBAO_PARAMS = {
     "defaults": dict(radius=1.5, samples=16),
@@ -32,18 +31,11 @@ VBAO_PARAMS = {
 @pytest.mark.parametrize("scene,kind,given_normals", CASES)
 @pytest.mark.parametrize("setting", VBAO_PARAMS)
 def test_vbao_matches_twin_at_every_lane_count(scene, kind, given_normals, setting):
-    params = VBAOParams.check(**VBAO_PARAMS[setting])
-    check_against_twin(scene, kind, given_normals, params, enqueue_vbao, twins_horizon.vbao)
+    check_against_twin(scene, kind, given_normals, VBAOParams, VBAO_PARAMS[setting], enqueue_vbao, twins_horizon.vbao)
 
 
 def test_vbao_lane_counts_give_identical_bits():
-    camera = ibao_cl.Camera.from_fov(53, 29, 60.0)
-    depth, _ = bumpy(camera).float32()
-    params = VBAOParams.check(radius=1.0, samples=12, steps=3, thickness=0.2)
-    results = [run_pass(frame_and_normals(depth, camera, None, lanes=n)[0], enqueue_vbao, params, tag="test:horizon")
-               for n in LANES]
-    for other in results[1:]:
-        assert np.array_equal(results[0], other)
+    check_lane_counts_agree(enqueue_vbao, VBAOParams.check(radius=1.0, samples=12, steps=3, thickness=0.2))
 
 
 def test_filtered_vbao_is_the_bilateral_filter_of_the_raw_pass():
@@ -83,15 +75,11 @@ def test_infinitely_thick_shells_are_gtao(scene, kind):
 
 # ---- analytic scenes -------------------------------------------------------------------
 
-CAMERAS = pytest.mark.parametrize("camera", [ANALYTIC_PERSPECTIVE, ANALYTIC_ORTHOGRAPHIC],
-                                  ids=["perspective", "orthographic"])
-
-
 @pytest.mark.parametrize("normals_mode", NORMAL_MODES)
 @CAMERAS
 @pytest.mark.parametrize("scene", PLANES)
 def test_vbao_planes_are_open(scene, camera, normals_mode):
-    hit = plane_hit(scene, camera)
+    hit = analytic.named_plane(scene, camera)
     assert run_method(vbao, hit, camera, normals_mode).min() >= 0.98
 
 
@@ -110,22 +98,11 @@ def test_vbao_crease_follows_the_floor_wall_closed_form(normals_mode):
 
 @pytest.mark.parametrize("normals_mode", NORMAL_MODES)
 def test_vbao_sphere_darkens_the_floor_under_its_contact(normals_mode):
-    camera = ANALYTIC_PERSPECTIVE
-    hit = analytic.sphere_on_plane(camera)
-    ao = run_method(vbao, hit, camera, normals_mode)
-    points = camera.unproject(np.where(np.isfinite(hit.depth), hit.depth, 0.0))
-    floor = np.isfinite(hit.depth) & (np.abs(points[..., 1] + 1.0) < 1e-6)
-    contact = np.linalg.norm(points - np.array([0.0, -1.0, -4.0]), axis=-1) < 0.3
-    assert np.median(ao[floor]) >= 0.98
-    assert ao[floor & contact].mean() < np.median(ao[floor]) - 0.1
+    check_sphere_contact(vbao, normals_mode)
 
 
 def test_vbao_pixels_without_a_surface_never_occlude():
-    camera = ANALYTIC_PERSPECTIVE
-    hit = analytic.crease(camera, tilt=10.0)
-    depth, normals = hit.float32()
-    wall = np.abs(hit.normals[..., 2]) > np.abs(hit.normals[..., 1])
-    depth[wall] = np.array([np.inf, np.nan, 0.0, -2.0], np.float32)[np.arange(wall.sum()) % 4]
+    camera, depth, normals, wall = crease_without_its_wall()
     for given_normals in (normals, None):
         ao = vbao(depth, camera, normals=given_normals)
         assert np.all(ao[wall] == 1.0) and ao[~wall].min() >= 0.98
@@ -203,25 +180,15 @@ def test_vbao_defaults_are_brighter_than_gtao_behind_a_thin_slab(slab):
 def test_vbao_is_accessibility_and_empty_pixels_are_open(scene, radius, samples, thickness, blur):
     depth, camera, normals = scene
     ao = vbao(depth, camera, normals=normals, radius=radius, samples=samples, thickness=thickness, blur=blur)
-    assert ao.dtype == np.float32 and ao.shape == depth.shape
-    assert np.all(np.isfinite(ao)) and ao.min() >= 0.0 and ao.max() <= 1.0
-    assert np.all(ao[~((depth > 0) & np.isfinite(depth))] == 1.0)
+    assert_accessibility(ao, depth)
 
 
 @pytest.mark.parametrize("scene", TRACE_SCENES)
 @pytest.mark.parametrize("camera", [TRACE_CAMERA, TRACE_ORTHO], ids=["perspective", "orthographic"])
 @pytest.mark.parametrize("local_size", [(8, 8), (16, 4)])
 def test_vbao_trace(scene, camera, local_size):
-    depth, normals, packed = trace_inputs(scene, camera)
-    params = VBAOParams.check(radius=1.2, samples=12, steps=3, thickness=0.3)
-    trace, output, global_size = traced_run("vbao-raw", depth, camera, normals, params,
-                                            local_size)
-    record = []
-    twin = twins_horizon.vbao(depth, camera, packed, params, record=record)
-    check_trace(trace, record, global_size, camera)
-    assert np.array_equal(output, twin)
-    untraced = vbao(depth, camera, normals=normals, radius=1.2, samples=12, steps=3, thickness=0.3, blur=False)
-    assert np.array_equal(output, untraced)
+    check_trace(vbao, VBAOParams, twins_horizon.vbao, scene, camera, local_size, radius=1.2, samples=12, steps=3,
+                thickness=0.3)
 
 
 def test_vbao_fetches_what_gtao_fetches():
@@ -242,9 +209,7 @@ def test_vbao_fetches_what_gtao_fetches():
     (dict(tile=5), "tile"),
 ])
 def test_bad_vbao_parameters(kwargs, message):
-    depth = np.full((8, 8), 2.0, np.float32)
-    with pytest.raises(InputError, match=message):
-        vbao(depth, ibao_cl.Camera.from_fov(8, 8, 60.0), **kwargs)
+    assert_refused(vbao, kwargs, message)
 
 
 def test_vbao_thickness_defaults_to_a_fraction_of_the_radius():

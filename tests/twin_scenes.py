@@ -8,8 +8,10 @@ normals.
 """
 
 import numpy as np
+from hypothesis import strategies as st
 
 import analytic
+import twins
 from ibao_cl.camera import Camera
 from ibao_cl.frame import upload_frame
 
@@ -41,6 +43,20 @@ SCENES = {
     "edge": analytic.convex_edge,
     "bumpy": bumpy,
 }
+#: (scene, camera kind, normals given) of the twin tests: every scene, both cameras, normals given or reconstructed.
+CASES = [(s, c, g) for s in SCENES for c in ("perspective", "orthographic") for g in (False, True)]
+
+
+def camera_of(kind: str) -> Camera:
+    """The twin tests' camera of a kind of CASES."""
+    return PERSPECTIVE if kind == "perspective" else ORTHOGRAPHIC
+
+
+def scene_inputs(scene, camera, given_normals):
+    """Depth (and normals) of a scene; the orthographic camera looks down on it by 30 degrees."""
+    tilt = 30.0 if camera.is_orthographic else 8.0
+    depth, normals = SCENES[scene](camera, tilt=tilt).float32()
+    return depth, (normals if given_normals else None)
 
 
 def random_hit(camera: Camera, seed: int) -> analytic.Hit:
@@ -60,6 +76,41 @@ TRACE_SCENES = {
 }
 
 
+def check_power_darkens_monotonically(method):
+    """A larger exponent never brightens a pixel of ``method``'s raw pass on the bumpy scene, and pixels without a
+    surface stay exactly 1."""
+    depth, normals = scene_inputs("bumpy", PERSPECTIVE, True)
+    empty = ~((depth > 0) & (depth < np.inf))
+    previous = None
+    for power in (0.5, 1.0, 1.5, 2.0, 4.0):
+        ao = method(depth, PERSPECTIVE, normals=normals, power=power, blur=False)
+        assert np.all(ao[empty] == 1.0) and ao.min() >= 0.0 and ao.max() <= 1.0
+        if previous is not None:
+            assert np.all(ao <= previous)
+        previous = ao
+
+
+def trace_inputs(scene, camera):
+    """Depth and normals of a trace scene, and the octahedral normals its twin takes."""
+    depth, normals = TRACE_SCENES[scene](camera).float32()
+    return depth, normals, twins.pack_normals(depth, normals, camera)
+
+
+#: The depths of pixels without a surface (their AO is 1; they never occlude).
+INVALID = (np.inf, np.nan, 0.0, -1.0, -np.inf)
+
+
+def holes_and_camera(draw, rng, depth):
+    """For a hypothesis strategy: up to half of ``depth``'s pixels (a drawn fraction) made INVALID in place, and
+    a drawn camera of its size, perspective or orthographic."""
+    height, width = depth.shape
+    holes = rng.random((height, width)) < draw(st.floats(0.0, 0.5))
+    depth[holes] = rng.choice(INVALID, holes.sum())
+    if draw(st.booleans()):
+        return Camera.from_fov(width, height, draw(st.floats(10.0, 120.0)))
+    return Camera.orthographic(width, height, draw(st.floats(0.5, 50.0)))
+
+
 def frame_and_normals(depth, camera, normals, *, lanes=None, device=None):
     """The frame on the device and the octahedral normals its kernels read (what the twins take)."""
     frame = upload_frame(depth, camera, normals, lanes=lanes, device=device)
@@ -73,3 +124,21 @@ def run_pass(frame, enqueue, *args, tag: str = "test:out"):
     out = rt.buffer(tag, frame.shape.padded_pixels * 4)
     done = enqueue(frame, *args, out)
     return rt.download_image(out, frame.shape, wait_for=[done])
+
+
+def kernel_output(enqueue, depth, camera, normals, params, lanes=None, *, tag: str):
+    """The output of one pass ``enqueue(frame, params, out)`` at ``lanes``, and the octahedral normals it read."""
+    frame, packed = frame_and_normals(depth, camera, normals, lanes=lanes)
+    return run_pass(frame, enqueue, params, tag=tag), packed
+
+
+def every_scene(enqueue, twin, params, camera, given_normals, lanes, *, tag: str):
+    """``(scene, kernel, twin)`` of every scene of SCENES: the pass's output (a float32 accessibility image of the
+    depth's shape, checked) and ``twin(depth, camera, packed, params)``."""
+    for scene in SCENES:
+        depth, normals = scene_inputs(scene, camera, given_normals)
+        kernel, packed = kernel_output(enqueue, depth, camera, normals, params, lanes, tag=tag)
+        expected = twin(depth, camera, packed, params)
+        assert kernel.dtype == np.float32 and kernel.shape == depth.shape
+        assert np.all(np.isfinite(kernel)) and kernel.min() >= 0.0 and kernel.max() <= 1.0
+        yield scene, kernel, expected

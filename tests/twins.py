@@ -57,6 +57,24 @@ def sign_not_zero(x):
     return np.where(x < 0, F(-1), F(1))
 
 
+def own_texel(cam, surf, depth, packed, record, grid):
+    """Step 1 of the sampling kernels: the pixel's fetches noted (its depth, and its normal where ``surf``) and its
+    depth ``d`` (1 without a surface), decoded normal ``n`` and view-space point ``p``: ``(d, n, p)``."""
+    j, i, u, v = grid
+    _note(record, DEPTH, np.ones_like(surf), j, i)
+    _note(record, NORMALS, surf, j, i)
+    d = np.where(surf, depth, F(1))
+    return d, oct_decode(packed), cam.unproject(u, v, d)
+
+
+def tangent_frame(n):
+    """Duff et al. 2017: the tangent and bitangent of unit normal ``n``, ``(t, b)`` (common.h)."""
+    sgn = sign_not_zero(n[2])
+    a = F(-1) / (sgn + n[2])
+    b = n[0] * n[1] * a
+    return (F(1) + sgn * n[0] * n[0] * a, sgn * b, -sgn * n[0]), (b, sgn + n[1] * n[1] * a, -n[1])
+
+
 def dot(a, b):
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
@@ -241,17 +259,9 @@ def ssao(depth, camera: Camera, packed, kernel3, rotation, *, radius, bias, inte
     radius, bias, intensity = F(radius), F(bias), F(intensity)
     with np.errstate(all="ignore"):
         surf = has_surface(depth)
-        _note(record, DEPTH, np.ones_like(surf), j, i)
-        _note(record, NORMALS, surf, j, i)
-        d = np.where(surf, depth, F(1))
-        n = oct_decode(packed)
-        p = cam.unproject(u, v, d)
+        d, n, p = own_texel(cam, surf, depth, packed, record, (j, i, u, v))
         # Duff et al. 2017 tangent frame, turned by the tile angle.
-        sgn = sign_not_zero(n[2])
-        a = F(-1) / (sgn + n[2])
-        b = n[0] * n[1] * a
-        t0 = (F(1) + sgn * n[0] * n[0] * a, sgn * b, -sgn * n[0])
-        b0 = (b, sgn + n[1] * n[1] * a, -n[1])
+        t0, b0 = tangent_frame(n)
         slot = (i % tile) * tile + j % tile
         c, s = rotation[slot, 0], rotation[slot, 1]
         t = tuple(c * t0[k] + s * b0[k] for k in range(3))
@@ -374,11 +384,7 @@ def ibao_surfels(depth, camera: Camera, packed, record=None, surfel_format="floa
     j, i, u, v = cam.pixel_grid()
     with np.errstate(all="ignore"):
         surf = has_surface(depth)
-        _note(record, DEPTH, np.ones_like(surf), j, i)
-        _note(record, NORMALS, surf, j, i)
-        d = np.where(surf, depth, F(1))
-        n = oct_decode(packed)
-        q = cam.unproject(u, v, d)
+        d, n, q = own_texel(cam, surf, depth, packed, record, (j, i, u, v))
         if surfel_format == "packed":
             tilt = F(1) / vmax(cam.view_cosine(n, q), min_cos)
             return unpack_surfels(pack_surfels(surf, d, tilt), cam.ortho)
@@ -476,11 +482,7 @@ def ibao(depth, camera: Camera, packed, pattern, *, radius, max_radius_px, bias,
     radius, bias, strength = F(radius), F(bias), F(strength)
     with np.errstate(all="ignore"):
         surf = surfel_depth > 0
-        _note(record, DEPTH, np.ones_like(surf), j, i)
-        _note(record, NORMALS, surf, j, i)
-        d = np.where(surf, surfel_depth, F(1))
-        n_p = oct_decode(packed)
-        p = cam.unproject(u, v, d)
+        d, n_p, p = own_texel(cam, surf, surfel_depth, packed, record, (j, i, u, v))
         chain = ibao_surfel_mip(surfel_depth, surfel_area, mip_levels, surfel_format=surfel_format, ortho=cam.ortho)
         cap = F(max_radius_px) * F(2.0 ** mip_levels)
         r_px = vmin(radius * cam.pixels_per_unit(d), cap)
@@ -588,6 +590,15 @@ def deinterleave_mean(values, depth):
                 value_sum = value_sum + weight * np.where(use, a_q, F(0))
             out = np.where(surf, value_sum / np.where(surf, weight_sum, F(1)), F(1))
         return out
+
+
+def assert_trace(trace, expected, camera: Camera):
+    """A traced launch's rows (TRACE_DTYPE) lie inside the image and are ``expected``'s, field for field."""
+    assert np.all((trace["x"] >= 0) & (trace["x"] < camera.width))
+    assert np.all((trace["y"] >= 0) & (trace["y"] < camera.height))
+    assert trace.size == expected.size
+    for field in ("item", "fetch", "x", "y", "buffer"):
+        assert np.array_equal(trace[field], expected[field]), field
 
 
 def expected_trace(record, global_size):

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from twins import DEPTH, NORMALS, Cam, dot, has_surface, oct_decode, sign_not_zero, sub, vmax, vmin
+from twins import DEPTH, Cam, dot, has_surface, own_texel, sign_not_zero, sub, vmax, vmin
 
 F = np.float32
 PI = F(3.14159265358979323846)
@@ -130,11 +130,7 @@ def horizon(depth, camera, packed, slice_dirs, noise, *, slices, steps, tile, ra
     with np.errstate(all="ignore"):
         # Step 1.
         surf = has_surface(depth)
-        _note(record, DEPTH, np.ones_like(surf), j, i)
-        _note(record, NORMALS, surf, j, i)
-        d = np.where(surf, depth, F(1))
-        n_raw = oct_decode(packed)
-        p = cam.unproject(u, v, d)
+        d, n_raw, p = own_texel(cam, surf, depth, packed, record, (j, i, u, v))
         if cam.ortho:
             rx, ry = np.full((h, w), radius * cam.fx, F), np.full((h, w), radius * cam.fy, F)
             view = None

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from twins import DEPTH, NORMALS, Cam, dot, has_surface, oct_decode, sat, sign_not_zero
+from twins import DEPTH, NORMALS, Cam, dot, has_surface, oct_decode, sat, tangent_frame
 from twins_hbao import _note
 
 F = np.float32
@@ -36,11 +36,7 @@ def ssrt(depth, camera, packed, rays, noise, *, radius, thickness, steps, tile, 
         n = oct_decode(packed)
         _note(record, 1, NORMALS, surf, j, i)
         p = cam.unproject(u, v, d)
-        sgn = sign_not_zero(n[2])
-        a = F(-1) / (sgn + n[2])
-        b = n[0] * n[1] * a
-        tangent = (F(1) + sgn * n[0] * n[0] * a, sgn * b, -sgn * n[0])
-        bitangent = (b, sgn + n[1] * n[1] * a, -n[1])
+        tangent, bitangent = tangent_frame(n)
 
         cell = ((i % tile) * tile + j % tile) * 3
         flat = np.asarray(noise, F).reshape(-1)

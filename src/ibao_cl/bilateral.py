@@ -112,6 +112,22 @@ def enqueue_filtered(enqueue_pass: Callable[..., Any], frame: DeviceFrame, param
     return [sampled, enqueue_bilateral(frame, params.blur, raw, out, wait_for=[sampled])]
 
 
+def filtered_method(enqueue_pass: Callable[..., Any], tag: str) -> Callable[[DeviceFrame, Filtered, Any], list]:
+    """The ``enqueue_<tag>_method`` of a filtered method: :func:`enqueue_filtered` of its pass ``enqueue_pass``.
+
+    The one definition of the filtered methods' passes (SSAO, HBAO, GTAO, VBAO); each method module names the
+    result ``enqueue_<tag>_method`` (its ``__module__`` and ``__qualname__`` say so, so that it pickles by name).
+    """
+    def enqueue_method(frame: DeviceFrame, params: Filtered, out) -> list:
+        return enqueue_filtered(enqueue_pass, frame, params, out, tag=tag)
+
+    enqueue_method.__module__ = enqueue_pass.__module__
+    enqueue_method.__name__ = enqueue_method.__qualname__ = f"enqueue_{tag}_method"
+    enqueue_method.__doc__ = (f"The passes of :func:`{tag}` on a resident frame: raw {tag.upper()}, then the filter "
+                              "unless ``blur=False``.")
+    return enqueue_method
+
+
 def bilateral(
     ao: np.ndarray,
     depth: np.ndarray,

@@ -16,6 +16,7 @@ import json
 import os
 import shutil
 import sys
+from typing import Any, Callable
 
 import numpy as np
 
@@ -57,56 +58,30 @@ def _size(text: str) -> tuple[int, int]:
     return width, height
 
 
-def _vector(text: str) -> tuple[float, float, float]:
-    try:
-        values = tuple(float(v) for v in text.split(","))
-    except ValueError:
-        values = ()
-    if len(values) != 3 or not np.isfinite(values).all():
-        raise argparse.ArgumentTypeError(f"expected three finite numbers x,y,z, got {text!r}")
-    return values
+def _expecting(parse: Callable[[str], Any], accept: Callable[[Any], bool], expected: str) -> Callable[[str], Any]:
+    """An argument type: ``parse(text)`` where it parses and ``accept`` takes the value, else the usage error
+    "expected <expected>, got <text>"."""
+    def convert(text: str):
+        try:
+            value = parse(text)
+        except ValueError:
+            value = None
+        if value is None or not accept(value):
+            raise argparse.ArgumentTypeError(f"expected {expected}, got {text!r}")
+        return value
+
+    return convert
 
 
-def _count(text: str) -> int:
-    """An integer >= 1 (samples, rays, repeats)."""
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return value
-
-
-def _count_or_zero(text: str) -> int:
-    """An integer >= 0 (0: none)."""
-    try:
-        value = int(text)
-    except ValueError:
-        value = -1
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}")
-    return value
-
-
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        value = float("nan")
-    if not (np.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
-    return value
-
-
-def _int_list(text: str) -> list[int]:
-    try:
-        values = [int(v) for v in text.split(",") if v]
-    except ValueError:
-        values = []
-    if not values or min(values) < 1:
-        raise argparse.ArgumentTypeError(f"expected positive integers like 8,16,32, got {text!r}")
-    return values
+_vector = _expecting(lambda text: tuple(float(v) for v in text.split(",")),
+                     lambda values: len(values) == 3 and np.isfinite(values).all(), "three finite numbers x,y,z")
+#: An integer >= 1 (samples, rays, repeats).
+_count = _expecting(int, lambda value: value >= 1, "a positive integer")
+#: An integer >= 0 (0: none).
+_count_or_zero = _expecting(int, lambda value: value >= 0, "an integer >= 0")
+_positive = _expecting(float, lambda value: np.isfinite(value) and value > 0, "a finite number > 0")
+_int_list = _expecting(lambda text: [int(v) for v in text.split(",") if v],
+                       lambda values: bool(values) and min(values) >= 1, "positive integers like 8,16,32")
 
 
 def _name_list(text: str, flag: str = "--devices") -> list[str]:

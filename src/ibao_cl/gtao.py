@@ -16,7 +16,7 @@ import numpy as np
 from ._docs import shared_parameters
 from . import _checks
 from .bilateral import DEPTH_TOLERANCE as BLUR_DEPTH_TOLERANCE, RADIUS as BLUR_RADIUS
-from .bilateral import Filtered, enqueue_filtered
+from .bilateral import Filtered, filtered_method
 from .camera import Camera
 from .errors import InputError
 from .frame import DeviceFrame
@@ -185,9 +185,7 @@ def enqueue_gtao(frame: DeviceFrame, params: GTAOParams, out, *, trace=None, wai
     return enqueue_horizon("gtao", frame, params, out, trace=trace, wait_for=wait_for)
 
 
-def enqueue_gtao_method(frame: DeviceFrame, params: Filtered, out) -> list:
-    """The passes of :func:`gtao` on a resident frame: raw GTAO, then the filter unless ``blur=False``."""
-    return enqueue_filtered(enqueue_gtao, frame, params, out, tag="gtao")
+enqueue_gtao_method = filtered_method(enqueue_gtao, "gtao")
 
 
 @shared_parameters

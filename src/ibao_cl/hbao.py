@@ -11,7 +11,7 @@ import numpy as np
 from ._docs import shared_parameters
 from . import _checks
 from .bilateral import DEPTH_TOLERANCE as BLUR_DEPTH_TOLERANCE, RADIUS as BLUR_RADIUS
-from .bilateral import Filtered, enqueue_filtered
+from .bilateral import Filtered, filtered_method
 from .camera import Camera
 from .frame import DeviceFrame
 from .pipeline import run
@@ -142,9 +142,7 @@ def enqueue_hbao(frame: DeviceFrame, params: HBAOParams, out, *, trace=None, wai
     )
 
 
-def enqueue_hbao_method(frame: DeviceFrame, params: Filtered, out) -> list:
-    """The passes of :func:`hbao` on a resident frame: raw HBAO, then the filter unless ``blur=False``."""
-    return enqueue_filtered(enqueue_hbao, frame, params, out, tag="hbao")
+enqueue_hbao_method = filtered_method(enqueue_hbao, "hbao")
 
 
 @shared_parameters

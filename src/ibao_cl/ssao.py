@@ -10,7 +10,7 @@ import numpy as np
 from ._docs import shared_parameters
 from . import _checks
 from .bilateral import DEPTH_TOLERANCE as BLUR_DEPTH_TOLERANCE, RADIUS as BLUR_RADIUS
-from .bilateral import Filtered, enqueue_filtered
+from .bilateral import Filtered, filtered_method
 from .camera import Camera
 from .frame import DeviceFrame
 from .pipeline import run
@@ -131,9 +131,7 @@ def enqueue_ssao(frame: DeviceFrame, params: SSAOParams, out, *, trace=None, wai
     )
 
 
-def enqueue_ssao_method(frame: DeviceFrame, params: Filtered, out) -> list:
-    """The passes of :func:`ssao` on a resident frame: raw SSAO, then the filter unless ``blur=False``."""
-    return enqueue_filtered(enqueue_ssao, frame, params, out, tag="ssao")
+enqueue_ssao_method = filtered_method(enqueue_ssao, "ssao")
 
 
 @shared_parameters

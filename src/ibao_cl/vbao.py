@@ -14,7 +14,7 @@ import numpy as np
 from ._docs import shared_parameters
 from . import _checks
 from .bilateral import DEPTH_TOLERANCE as BLUR_DEPTH_TOLERANCE, RADIUS as BLUR_RADIUS
-from .bilateral import Filtered, enqueue_filtered
+from .bilateral import Filtered, filtered_method
 from .camera import Camera
 from .frame import DeviceFrame
 from .pipeline import run
@@ -75,9 +75,7 @@ def enqueue_vbao(frame: DeviceFrame, params: VBAOParams, out, *, trace=None, wai
     return enqueue_horizon("vbao", frame, params, out, trace=trace, wait_for=wait_for)
 
 
-def enqueue_vbao_method(frame: DeviceFrame, params: Filtered, out) -> list:
-    """The passes of :func:`vbao` on a resident frame: raw VBAO, then the filter unless ``blur=False``."""
-    return enqueue_filtered(enqueue_vbao, frame, params, out, tag="vbao")
+enqueue_vbao_method = filtered_method(enqueue_vbao, "vbao")
 
 
 @shared_parameters

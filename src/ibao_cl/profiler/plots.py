@@ -17,6 +17,16 @@ def _column(report: dict, key: str) -> np.ndarray:
     return np.array([np.nan if b[key] is None else b[key] for b in report["by_depth"]], dtype=float)
 
 
+def _finish(fig, path: str | os.PathLike, title: str, gridded=()) -> None:
+    """The end of every plot: a grid and a legend on each of ``gridded``, the title, a tight layout, the file."""
+    for ax in gridded:
+        ax.grid(True, alpha=0.3)
+        ax.legend()
+    fig.suptitle(title)
+    fig.tight_layout()
+    save_figure(fig, path)
+
+
 def plot_depth_bins(reports: dict, path: str | os.PathLike, *, title: str = "") -> None:
     """Footprint, L1 hit rate and DRAM bytes per pixel against view depth, one line per method."""
     plt = pyplot()
@@ -38,9 +48,7 @@ def plot_depth_bins(reports: dict, path: str | os.PathLike, *, title: str = "") 
         ax.set_ylabel(label)
         ax.grid(True, alpha=0.3)
     axes[0].legend()
-    fig.suptitle(title)
-    fig.tight_layout()
-    save_figure(fig, path)
+    _finish(fig, path, title)
 
 
 def plot_reuse(reports: dict, path: str | os.PathLike, *, title: str = "") -> None:
@@ -63,12 +71,7 @@ def plot_reuse(reports: dict, path: str | os.PathLike, *, title: str = "") -> No
     right.set_xscale("log", base=2)
     right.set_xlabel("fully associative LRU capacity (lines)")
     right.set_ylabel("miss ratio")
-    for ax in (left, right):
-        ax.grid(True, alpha=0.3)
-        ax.legend()
-    fig.suptitle(title)
-    fig.tight_layout()
-    save_figure(fig, path)
+    _finish(fig, path, title, (left, right))
 
 
 def plot_path(paths: dict, path: str | os.PathLike, *, title: str = "") -> None:
@@ -83,9 +86,4 @@ def plot_path(paths: dict, path: str | os.PathLike, *, title: str = "") -> None:
     top.set_ylabel("kernel time (ms, median)")
     bottom.set_ylabel("simulated L1 misses / frame")
     bottom.set_xlabel("frame along the path (toward the column)")
-    for ax in (top, bottom):
-        ax.grid(True, alpha=0.3)
-        ax.legend()
-    fig.suptitle(title)
-    fig.tight_layout()
-    save_figure(fig, path)
+    _finish(fig, path, title, (top, bottom))

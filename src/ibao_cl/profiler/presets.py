@@ -127,6 +127,24 @@ class Preset:
         }
 
 
+def _amd(name: str, part: str, *, cus: int, resident_groups: int, wavefront: int, line: int, l1: tuple[int, int],
+         l2_bytes: int, notes: str, l1_shared_by: int = 1) -> Preset:
+    """An AMD part as the model takes it: unsectored ``line``-byte lines, an L1 of ``(bytes, ways)`` and a 16-way
+    L2; 8 x 8 micro-tiled textures."""
+    return Preset(
+        name=name,
+        part=part,
+        compute_units=cus,
+        resident_groups=resident_groups,
+        wavefront=wavefront,
+        l1=Cache(line, l1[0], l1[1]),
+        l2=Cache(line, l2_bytes, 16),
+        layout=MicroTileLayout(8),
+        l1_shared_by=l1_shared_by,
+        notes=notes,
+    )
+
+
 def hd3870() -> Preset:
     """ATI Radeon HD 3870 (RV670, TeraScale 1), the paper's GPU.
 
@@ -151,18 +169,26 @@ def hd3870() -> Preset:
     AMD "Graphics Cores Next (GCN) Architecture" white paper (2012): 64 B
     lines in GCN's L1 and L2.
     """
+    return _amd("hd3870", "ATI Radeon HD 3870 (RV670)", cus=4, resident_groups=8, wavefront=64, line=64,
+                l1=(32 * KIB, 16), l2_bytes=256 * KIB, l1_shared_by=4,
+                notes=("line 64 B and 16-way assumed (unpublished); one 32 KB L1 shared by the 4 SIMDs; "
+                       "8 resident groups/SIMD assumed"))
+
+
+def _nvidia(name: str, part: str, *, sms: int, resident_groups: int, l1_bytes: int, l2_bytes: int,
+            notes: str) -> Preset:
+    """An NVIDIA part as the model takes it: warps of 32; 128 B lines of four 32 B sectors in L1 and L2, L1 4-way
+    and L2 16-way (assumed); block-linear textures in blocks of 16 GOBs."""
     return Preset(
-        name="hd3870",
-        part="ATI Radeon HD 3870 (RV670)",
-        compute_units=4,
-        resident_groups=8,
-        wavefront=64,
-        l1=Cache(64, 32 * KIB, 16),
-        l2=Cache(64, 256 * KIB, 16),
-        layout=MicroTileLayout(8),
-        l1_shared_by=4,
-        notes=("line 64 B and 16-way assumed (unpublished); one 32 KB L1 shared by the 4 SIMDs; "
-               "8 resident groups/SIMD assumed"),
+        name=name,
+        part=part,
+        compute_units=sms,
+        resident_groups=resident_groups,
+        wavefront=32,
+        l1=Cache(128, l1_bytes, 4, 32),
+        l2=Cache(128, l2_bytes, 16, 32),
+        layout=BlockLinearLayout(16),
+        notes=notes,
     )
 
 
@@ -186,17 +212,9 @@ def ga102() -> Preset:
     128-byte L1 lines of 4 sectors, only missing 32-byte sectors fetched;
     CUDA C++ Programming Guide, compute capability 8.6 limits.
     """
-    return Preset(
-        name="ga102",
-        part="NVIDIA GeForce RTX 3080 (GA102)",
-        compute_units=68,
-        resident_groups=16,
-        wavefront=32,
-        l1=Cache(128, 128 * KIB, 4, 32),
-        l2=Cache(128, 5 * MIB, 16, 32),
-        layout=BlockLinearLayout(16),
-        notes="L1 = whole 128 KB L1/shared (upper bound); L1 4-way, L2 16-way assumed; 16 resident groups/SM assumed",
-    )
+    return _nvidia("ga102", "NVIDIA GeForce RTX 3080 (GA102)", sms=68, resident_groups=16, l1_bytes=128 * KIB,
+                   l2_bytes=5 * MIB, notes=("L1 = whole 128 KB L1/shared (upper bound); L1 4-way, L2 16-way assumed; "
+                                            "16 resident groups/SM assumed"))
 
 
 def h100() -> Preset:
@@ -216,17 +234,9 @@ def h100() -> Preset:
     sectored 128 B L1 lines; Chips and Cheese, "Nvidia's H100: Funny L2, and
     Tons of Bandwidth" (https://chipsandcheese.com/2023/07/02/nvidias-h100-funny-l2-and-tons-of-bandwidth/).
     """
-    return Preset(
-        name="h100",
-        part="NVIDIA H100 SXM5 (GH100)",
-        compute_units=132,
-        resident_groups=32,
-        wavefront=32,
-        l1=Cache(128, 256 * KIB, 4, 32),
-        l2=Cache(128, 50 * MIB, 16, 32),
-        layout=BlockLinearLayout(16),
-        notes="L1 = whole 256 KB L1/shared (upper bound); L1 4-way, L2 16-way assumed; L2 partitions not modelled",
-    )
+    return _nvidia("h100", "NVIDIA H100 SXM5 (GH100)", sms=132, resident_groups=32, l1_bytes=256 * KIB,
+                   l2_bytes=50 * MIB, notes=("L1 = whole 256 KB L1/shared (upper bound); L1 4-way, L2 16-way "
+                                             "assumed; L2 partitions not modelled"))
 
 
 def rdna2() -> Preset:
@@ -249,17 +259,9 @@ def rdna2() -> Preset:
     (https://techpowerup.com/review/amd-radeon-rx-6900-xt/2.html): Navi 21,
     4 MB L2.
     """
-    return Preset(
-        name="rdna2",
-        part="AMD Radeon RX 6800 XT (Navi 21)",
-        compute_units=72,
-        resident_groups=16,
-        wavefront=32,
-        l1=Cache(128, 16 * KIB, 4),
-        l2=Cache(128, 4 * MIB, 16),
-        layout=MicroTileLayout(8),
-        notes="L0 4-way assumed; graphics L1 and 128 MB Infinity Cache not modelled; 16 resident groups/CU assumed",
-    )
+    return _amd("rdna2", "AMD Radeon RX 6800 XT (Navi 21)", cus=72, resident_groups=16, wavefront=32, line=128,
+                l1=(16 * KIB, 4), l2_bytes=4 * MIB,
+                notes="L0 4-way assumed; graphics L1 and 128 MB Infinity Cache not modelled; 16 resident groups/CU assumed")
 
 
 # this project's reference machine: a 2-core AMD EPYC (Zen 1) VM
