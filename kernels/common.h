@@ -267,6 +267,7 @@ typedef struct {
     int i;      /* row, clamped to height - 1 */
     vint index; /* i * pitch + j */
     int store;  /* where the work-item stores its LANES results (unclamped) */
+    int whole;  /* all LANES pixels lie in the image: index is store + LANE_OFFSETS (OWN_TEXELS) */
 } Lanes;
 
 inline Lanes lanes_of_work_item(int width, int height, int pitch) {
@@ -277,6 +278,7 @@ inline Lanes lanes_of_work_item(int width, int height, int pitch) {
     l.i = i < height ? i : height - 1;
     l.index = l.i * pitch + l.j;
     l.store = i * pitch + j0;
+    l.whole = i < height && j0 + LANES <= width;
     return l;
 }
 
@@ -551,6 +553,16 @@ inline vuint oct_encode(vec3 n) {
 #define RECORD_LOAD(buf, x, y) ((void)0)
 #endif
 
+/* OWN_TEXELS(T, load, p): the work-item's own LANES texels of p.  Lane vectors whose pixels all lie in
+ * the image (every work-item but a row's last, l.whole) read them as one vector load at l.store; the
+ * others take `load`, the per-lane gather of the clamped columns -- the same values where both apply.
+ * One pixel per work-item (LANES = 1: GPUs, traced builds): `load`. */
+#if LANES > 1
+#define OWN_TEXELS(T, load, p) (l.whole ? LOAD_AT(T, p, l.store) : (load))
+#else
+#define OWN_TEXELS(T, load, p) (load)
+#endif
+
 /* ---- the start of every per-pixel kernel --------------------------------------
  * The frame's geometry is the kernel parameters IMAGE_PARAMS -- width and height
  * in pixels, the row pitch in texels -- and, for kernels that unproject, the
@@ -577,10 +589,10 @@ inline vuint oct_encode(vec3 n) {
     BEGIN_PIXEL();           \
     const Intrinsics cam = make_intrinsics(fx, fy, cx, cy)
 #define LOAD_PIXEL_DEPTH(p)                                                    \
-    const vfloat d_raw = LOAD_F_IF(live, BUF_DEPTH, p, l.index, l.index, l.j, l.i);     \
+    const vfloat d_raw = OWN_TEXELS(vfloat, LOAD_F_IF(live, BUF_DEPTH, p, l.index, l.index, l.j, l.i), p); \
     TRACE_FETCH_AT(0, live, BUF_DEPTH, l.j, l.i);                              \
     const vint surf = HAS_SURFACE(d_raw);                                      \
     const vfloat d = v_select(surf, d_raw, (vfloat)1.0f)
 #define LOAD_PIXEL_NORMAL(n, p)                                                        \
-    const vec3 n = oct_decode(LOAD_U_IF(surf, BUF_NORMALS, p, l.index, l.index, l.j, l.i));     \
+    const vec3 n = oct_decode(OWN_TEXELS(vuint, LOAD_U_IF(surf, BUF_NORMALS, p, l.index, l.index, l.j, l.i), p)); \
     TRACE_FETCH_AT(1, surf, BUF_NORMALS, l.j, l.i)
