@@ -220,11 +220,10 @@ inline vuint pack_surfel(const vint surf, const vfloat d, const vfloat t) {
  * buf) where mask holds, else 0 (or surfel `safe`: common.h's LOAD_FIELD_IF): its depth d and its
  * area u in units of SURFEL_AREA_UNIT (float texels:
  * world area per pixel, unit 1; packed: unit_footprint(d) t, unit 1 / (fx fy)).
- * LOAD_SURFEL_DEPTH_IF: its depth alone. */
+ * LOAD_OWN_SURFEL_DEPTH: the depth alone of the work-item's own pixels (packed: OWN_TEXELS, common.h). */
 #if IBAO_SURFEL == IBAO_SURFEL_FLOAT
 #define LOAD_SURFEL_IF(mask, buf, p, i, safe, col, row, d, u) LOAD_PAIR_IF(mask, buf, p, i, safe, col, row, d, u)
-#define LOAD_SURFEL_DEPTH_IF(mask, buf, p, i, safe, col, row) \
-    LOAD_FIELD_IF(vfloat, mask, buf, p, i, safe, .x, col, row)
+#define LOAD_OWN_SURFEL_DEPTH(p) LOAD_FIELD_IF(vfloat, live, BUF_DEPTH, p, l.index, l.index, .x, l.j, l.i)
 #define SURFEL_AREA_UNIT(cam) 1.0f
 #define SURFEL_FIELDS(s, d, u) ((d) = (s).x, (u) = (s).y)
 #else
@@ -234,8 +233,8 @@ inline vuint pack_surfel(const vint surf, const vfloat d, const vfloat t) {
         d = packed_depth(word_);                                        \
         u = unit_footprint(d) * packed_tilt(word_);                     \
     } while (0)
-#define LOAD_SURFEL_DEPTH_IF(mask, buf, p, i, safe, col, row) \
-    packed_depth(LOAD_U_IF(mask, buf, p, i, safe, col, row))
+#define LOAD_OWN_SURFEL_DEPTH(p) \
+    packed_depth(OWN_TEXELS(vuint, LOAD_U_IF(live, BUF_DEPTH, p, l.index, l.index, l.j, l.i), p))
 #define SURFEL_AREA_UNIT(cam) ((cam).inv_fx * (cam).inv_fy)
 #define SURFEL_FIELDS(s, d, u) ((d) = packed_depth(s), (u) = unit_footprint(d) * packed_tilt(s))
 #endif
@@ -320,7 +319,7 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
                    TRACE_ARG) {
     BEGIN_CAMERA_PIXEL();
 
-    const vfloat d_raw = LOAD_SURFEL_DEPTH_IF(live, BUF_DEPTH, surfels, l.index, l.index, l.j, l.i);
+    const vfloat d_raw = LOAD_OWN_SURFEL_DEPTH(surfels);
     TRACE_FETCH_AT(0, live, BUF_DEPTH, l.j, l.i);
     const vint surf = d_raw > 0.0f;
     const vfloat d = v_select(surf, d_raw, (vfloat)1.0f); /* finite arithmetic on empty lanes */
