@@ -193,6 +193,19 @@ def test_our_own_failures_are_exit_1_in_one_line(error, message, monkeypatch, ca
     assert "IBAO_CL_TRACEBACK=1" in err
 
 
+def test_a_compiler_that_does_not_know_the_cpu_is_the_installations_error(monkeypatch, capsys):
+    """PoCL 3.0's LLVM 14 on an AMD Zen 5: exit 2 and what to install, not a bug report."""
+    def fail(args):
+        raise KernelBuildError("building ssao.cl with -DLANES=16 failed on Portable Computing Language / pthread:\n"
+                               "Build on <device>:\n\nerror: unknown target CPU 'generic'\n")
+
+    monkeypatch.setattr(cli, "_cmd_devices", fail)
+    code, err = run(["devices"], capsys)
+    assert_one_line(code, err, "building ssao.cl with -DLANES=16 failed on Portable Computing Language / pthread",
+                    status=2)
+    assert "pocl-opencl-icd" in err and "internal error" not in err
+
+
 def subprocess_run(*argv: str) -> tuple[subprocess.CompletedProcess, float]:
     start = time.perf_counter()
     out = subprocess.run([sys.executable, "-m", "ibao_cl", *argv], capture_output=True, text=True, timeout=120)

@@ -23,7 +23,7 @@ import numpy as np
 from . import methods as registry
 from .camera import guard_band_pixels
 from .dataset import MAX_IMAGE_CHANNELS
-from .errors import DeviceError, InputError, NoDeviceError
+from .errors import DeviceError, InputError, KernelBuildError, NoDeviceError
 from .methods import KERNELS, METHODS
 from .progress import Progress, started
 
@@ -869,6 +869,11 @@ def _classify(exc: Exception) -> tuple[int, str]:
     if isinstance(exc, MemoryError) or type(exc).__name__ == "MemoryError":  # numpy's and pyopencl's
         return 2, f"out of memory ({_one_line(exc)}); try a smaller --size"
     first_line = (str(exc).strip().splitlines() or [""])[0]
+    if isinstance(exc, KernelBuildError):
+        from .runtime import build_hint
+
+        if build_hint(str(exc)):  # the device's compiler builds nothing: the installation's problem, not ours
+            return 2, f"{first_line.rstrip(':')}: {build_hint(str(exc))}"
     return 1, (f"internal error, please report it with IBAO_CL_TRACEBACK=1 set: {type(exc).__name__}: "
                f"{first_line}")
 
