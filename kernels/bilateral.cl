@@ -48,15 +48,6 @@ inline vfloat normal_weight(vec3 n_p, vec3 n_q) {
 }
 #endif
 
-#if LANES > 1
-/* LANES consecutive texels from any float / uint address: a vector type of
- * element alignment, so that the compiler emits unaligned vector loads. */
-typedef vfloat vfloat_unaligned __attribute__((aligned(4)));
-typedef vuint vuint_unaligned __attribute__((aligned(4)));
-#define ROW_F(p, at) (*(__global const vfloat_unaligned *)((p) + (at)))
-#define ROW_U(p, at) (*(__global const vuint_unaligned *)((p) + (at)))
-#endif
-
 __kernel void bilateral(__global const float *ao_in,  /* raw accessibility, `pitch` per row */
                         __global const float *depth,  /* linear view depth */
                         __global const uint *normals, /* octahedral normals (read if NORMAL_POWER > 0) */

@@ -294,6 +294,15 @@ inline Lanes lanes_of_work_item(int width, int height, int pitch) {
 /* Store one result per lane of this work-item. */
 #define STORE_LANES(p, l, value) STORE_AT(vfloat, p, (l).store, value)
 
+#if LANES > 1
+/* LANES consecutive texels from any float / uint index (PoCL's vloadn are out-of-line calls; a lane
+ * vector type of element alignment loads them inline, as unaligned vector loads). */
+typedef vfloat vfloat_unaligned __attribute__((aligned(4)));
+typedef vuint vuint_unaligned __attribute__((aligned(4)));
+#define ROW_F(p, at) (*(__global const vfloat_unaligned *)((p) + (at)))
+#define ROW_U(p, at) (*(__global const vuint_unaligned *)((p) + (at)))
+#endif
+
 /* Store (a, b) per lane as float2 texels: p[store + k] = (a.sk, b.sk). */
 #if LANES == 1
 /* One float2 store, written as vstore2 of its two fields: Oclgrind (21.10) reads the float2 literal's

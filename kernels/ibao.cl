@@ -261,6 +261,13 @@ __kernel void ibao_surfels(__global const float *depth,   /* linear view depth, 
 /* One level of the surfel mip chain: level m + 1 (width x height texels at dst_base, `pitch` per
  * row) from level m = src_level (src_width x src_height at src_base, src_pitch per row) of `chain`;
  * children outside level m weigh 0 (see "The surfel mip chain" above). */
+/* Child (d_c, a_c) of a parent, `inside` level m, into the area-weighted sums. */
+inline void add_child(const vint inside, const vfloat d_c, const vfloat a_c, vfloat *area_sum, vfloat *depth_sum) {
+    const vfloat a_used = v_select(inside, a_c, (vfloat)0.0f);
+    *area_sum = *area_sum + a_used;
+    *depth_sum = *depth_sum + a_used * v_select(inside, d_c, (vfloat)0.0f);
+}
+
 __kernel void ibao_surfel_mip(__global surfel *chain, const int src_base, const int src_width,
                               const int src_height, const int src_pitch, const int src_level,
                               const int dst_base, IMAGE_PARAMS
@@ -268,16 +275,31 @@ __kernel void ibao_surfel_mip(__global surfel *chain, const int src_base, const 
     BEGIN_PIXEL();
     __global const surfel *src = chain + src_base;
     vfloat area_sum = 0.0f, depth_sum = 0.0f;
-    for (int c = 0; c < 4; ++c) {
-        const vint cx = 2 * l.j + (c & 1);
-        const int cy = 2 * l.i + (c >> 1);
-        const vint inside = (cx < src_width) & ALL_LANES(live && cy < src_height);
-        vfloat d_c, a_c;
-        LOAD_SURFEL_IF(inside, BUF_MIP(src_level), src, cy * src_pitch + cx, (vint)0, cx, cy, d_c, a_c);
-        TRACE_FETCH_AT(c, inside, BUF_MIP(src_level), cx, cy);
-        const vfloat a_used = v_select(inside, a_c, (vfloat)0.0f);
-        area_sum = area_sum + a_used;
-        depth_sum = depth_sum + a_used * v_select(inside, d_c, (vfloat)0.0f);
+#if LANES > 1 && IBAO_SURFEL == IBAO_SURFEL_PACKED
+    /* Where every child of the work-item's LANES parents lies in level m (all but the level's edges), each
+     * child row is two vector loads of 2 LANES texels, the children c = 0, 1 their even and odd lanes: the
+     * texels the gathers below read, in the same order, so the same sums. */
+    const int j0 = (int)get_global_id(0) * LANES;
+    if (l.whole && 2 * (j0 + LANES) <= src_width && 2 * l.i + 1 < src_height) {
+        for (int c = 0; c < 4; ++c) {
+            const int at = (2 * l.i + (c >> 1)) * src_pitch + 2 * j0;
+            const vuint first = ROW_U(src, at), second = ROW_U(src, at + LANES);
+            const vuint word = (c & 1) ? (vuint)(first.odd, second.odd) : (vuint)(first.even, second.even);
+            const vfloat d_c = packed_depth(word);
+            add_child((vint)-1, d_c, unit_footprint(d_c) * packed_tilt(word), &area_sum, &depth_sum);
+        }
+    } else
+#endif
+    {
+        for (int c = 0; c < 4; ++c) {
+            const vint cx = 2 * l.j + (c & 1);
+            const int cy = 2 * l.i + (c >> 1);
+            const vint inside = (cx < src_width) & ALL_LANES(live && cy < src_height);
+            vfloat d_c, a_c;
+            LOAD_SURFEL_IF(inside, BUF_MIP(src_level), src, cy * src_pitch + cx, (vint)0, cx, cy, d_c, a_c);
+            TRACE_FETCH_AT(c, inside, BUF_MIP(src_level), cx, cy);
+            add_child(inside, d_c, a_c, &area_sum, &depth_sum);
+        }
     }
     const vint surf = area_sum > 0.0f;
     const vfloat d = depth_sum / v_select(surf, area_sum, (vfloat)1.0f);
@@ -527,13 +549,6 @@ inline void add_tap(const int t, const vint inside, const vfloat d_q, const vflo
     *value_sum = *value_sum + w * v_select(use, a_q, (vfloat)0.0f);
 }
 
-/* LANES consecutive floats from any float index (PoCL's vloadn are out-of-line
- * calls; a lane vector type aligned like a float loads them inline). */
-#if LANES > 1
-typedef vfloat __attribute__((aligned(4))) vfloat_unaligned;
-#define LOAD_ROW(p, at) (*(__global const vfloat_unaligned *)((p) + (at)))
-#endif
-
 /* Tap t read texel by texel (edges; every tap with LANES = 1): q's depth where
  * inside, its AO where it has a surface as well; index q_index (lanes that skip: safe). */
 #define READ_TAP(t, inside, q_index, safe, qx, qy, d_q, a_q)                          \
@@ -563,8 +578,8 @@ __kernel void ibao_deinterleave_rows(__global const float *ao_in, __global const
         vfloat d_q, a_q;
 #if LANES > 1
         if (whole) {
-            d_q = LOAD_ROW(depth, row + j0 + dx);
-            a_q = LOAD_ROW(ao_in, row + j0 + dx);
+            d_q = ROW_F(depth, row + j0 + dx);
+            a_q = ROW_F(ao_in, row + j0 + dx);
         } else
 #endif
         {
@@ -594,8 +609,8 @@ __kernel void ibao_deinterleave_columns(__global const float *ao_in, __global co
         const vint inside = surf & ALL_LANES(in_rows);
         vfloat d_q, a_q;
 #if LANES > 1
-        d_q = LOAD_ROW(depth, at + (int)get_global_id(0) * LANES);
-        a_q = LOAD_ROW(ao_in, at + (int)get_global_id(0) * LANES);
+        d_q = ROW_F(depth, at + (int)get_global_id(0) * LANES);
+        a_q = ROW_F(ao_in, at + (int)get_global_id(0) * LANES);
 #else
         READ_TAP(t, inside, at + l.j, at + l.j, l.j, qy, d_q, a_q);
 #endif
