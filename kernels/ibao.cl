@@ -258,9 +258,6 @@ __kernel void ibao_surfels(__global const float *depth,   /* linear view depth, 
 #endif
 }
 
-/* One level of the surfel mip chain: level m + 1 (width x height texels at dst_base, `pitch` per
- * row) from level m = src_level (src_width x src_height at src_base, src_pitch per row) of `chain`;
- * children outside level m weigh 0 (see "The surfel mip chain" above). */
 /* Child (d_c, a_c) of a parent, `inside` level m, into the area-weighted sums. */
 inline void add_child(const vint inside, const vfloat d_c, const vfloat a_c, vfloat *area_sum, vfloat *depth_sum) {
     const vfloat a_used = v_select(inside, a_c, (vfloat)0.0f);
@@ -268,6 +265,9 @@ inline void add_child(const vint inside, const vfloat d_c, const vfloat a_c, vfl
     *depth_sum = *depth_sum + a_used * v_select(inside, d_c, (vfloat)0.0f);
 }
 
+/* One level of the surfel mip chain: level m + 1 (width x height texels at dst_base, `pitch` per
+ * row) from level m = src_level (src_width x src_height at src_base, src_pitch per row) of `chain`;
+ * children outside level m weigh 0 (see "The surfel mip chain" above). */
 __kernel void ibao_surfel_mip(__global surfel *chain, const int src_base, const int src_width,
                               const int src_height, const int src_pitch, const int src_level,
                               const int dst_base, IMAGE_PARAMS
