@@ -1,4 +1,5 @@
-"""Test setup: PoCL's kernel cache in a temporary folder, the PoCL device by name, a runtime fixture."""
+"""Test setup: PoCL's kernel cache in a temporary folder, the PoCL device by name (checked once), a runtime
+fixture."""
 
 import os
 import tempfile
@@ -17,3 +18,15 @@ def rt():
     import ibao_cl  # after the environment above
 
     return ibao_cl.Runtime("pocl")
+
+
+def pytest_sessionstart(session):
+    """Stop at once, with what to install, if the tests' device has no OpenCL or a compiler that builds
+    nothing (PoCL 3.0's LLVM 14 on an AMD Zen 5): every test would fail alike."""
+    import ibao_cl
+    from ibao_cl import runtime
+
+    try:
+        runtime.check_compiler(runtime.find_device())
+    except (ibao_cl.KernelBuildError, ibao_cl.NoDeviceError) as exc:
+        pytest.exit(str(exc), returncode=pytest.ExitCode.USAGE_ERROR)

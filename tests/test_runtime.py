@@ -174,3 +174,14 @@ def test_an_unknown_cpu_gets_a_hint_that_names_the_fix():
     hint = runtime.build_hint(f"Build on <device>:\n\n{UNKNOWN_CPU}\nDevice failed to build the program")
     assert "pocl-opencl-icd" in hint and "IBAO_CL_DEVICE" in hint
     assert runtime.build_hint("error: use of undeclared identifier 'x'") == ""
+
+
+def test_check_compiler_names_the_device_and_the_fix(stand_ins):
+    runtime.check_compiler(NEW_POCL)  # it builds: no error
+    stand_ins[OLD_POCL.name] = UNKNOWN_CPU
+    with pytest.raises(ibao_cl.KernelBuildError, match=r"Portable Computing Language / pthread-AMD EPYC builds nothing"
+                                                        r".*unknown target CPU.*pocl-opencl-icd"):
+        runtime.check_compiler(OLD_POCL)
+    stand_ins[INTEL.name] = "error: no compiler"
+    with pytest.raises(ibao_cl.KernelBuildError, match="no compiler.*choose another device"):
+        runtime.check_compiler(INTEL)

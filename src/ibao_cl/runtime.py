@@ -214,6 +214,15 @@ def build_hint(log: str) -> str:
     return UNKNOWN_CPU_HINT if UNKNOWN_CPU_ERROR in log else ""
 
 
+def check_compiler(device) -> None:
+    """Raise :class:`KernelBuildError`, saying what to do, if ``device``'s compiler does not build
+    :data:`PROBE_SOURCE` (then no kernel of the package builds there)."""
+    problem = compiler_problem(device)
+    if problem is not None:
+        hint = build_hint(problem) or "choose another device (device= or $IBAO_CL_DEVICE)"
+        raise KernelBuildError(f"the OpenCL compiler of {_info(device).label} builds nothing ({problem}): {hint}")
+
+
 def _first_that_builds(candidates: list):
     """The first of ``candidates`` whose compiler builds, else the first (its builds then say why)."""
     return next((d for d in candidates if compiler_problem(d) is None), candidates[0])
