@@ -597,7 +597,7 @@ def assert_trace(trace, expected, camera: Camera):
     assert np.all((trace["x"] >= 0) & (trace["x"] < camera.width))
     assert np.all((trace["y"] >= 0) & (trace["y"] < camera.height))
     assert trace.size == expected.size
-    for field in ("item", "fetch", "x", "y", "buffer"):
+    for field in trace.dtype.names:
         assert np.array_equal(trace[field], expected[field]), field
 
 
