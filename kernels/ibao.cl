@@ -277,7 +277,7 @@ __kernel void ibao_surfel_mip(__global surfel *chain, const int src_base, const 
     vfloat area_sum = 0.0f, depth_sum = 0.0f;
 #if LANES > 1 && IBAO_SURFEL == IBAO_SURFEL_PACKED
     /* Where every child of the work-item's LANES parents lies in level m (all but the level's edges), each
-     * child row is two vector loads of 2 LANES texels, the children c = 0, 1 their even and odd lanes: the
+     * child row (2 LANES texels) is two vector loads, the children c = 0, 1 their even and odd lanes: the
      * texels the gathers below read, in the same order, so the same sums. */
     const int j0 = (int)get_global_id(0) * LANES;
     if (l.whole && 2 * (j0 + LANES) <= src_width && 2 * l.i + 1 < src_height) {

@@ -872,8 +872,9 @@ def _classify(exc: Exception) -> tuple[int, str]:
     if isinstance(exc, KernelBuildError):
         from .runtime import build_hint
 
-        if build_hint(str(exc)):  # the device's compiler builds nothing: the installation's problem, not ours
-            return 2, f"{first_line.rstrip(':')}: {build_hint(str(exc))}"
+        hint = build_hint(str(exc))
+        if hint:  # the device's compiler builds nothing: the installation's problem, not ours
+            return 2, f"{first_line.rstrip(':')}: {hint}"
     return 1, (f"internal error, please report it with IBAO_CL_TRACEBACK=1 set: {type(exc).__name__}: "
                f"{first_line}")
 
