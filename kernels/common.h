@@ -154,10 +154,9 @@ inline float16 hw_gather_pairs(const ulong base, const int8 index) {
 #elif (LANES == 8 || LANES == 16) && IBAO_POCL_BUILTINS && defined(__AVX2__)
 /* Hardware gathers on AVX2 hosts (8- and 16-lane PoCL builds), for float2 texels only: clang's AVX2
  * builtin gathers 4 of them as doubles per vgatherdpd (ymm), the same loads as the per-lane ones (every
- * lane, mask all ones), so the same bits -- on a Zen 3 EPYC no faster within the noise (1.00x / 0.98x
- * for IBAO in two runs), kept for AVX2 hosts whose gathers are not microcoded.  Its
- * 4-byte vgatherdps was slower there than the per-lane loads (0.89x on SSAO; docs/PERFORMANCE.md), so
- * GATHER_F and GATHER_U stay per lane. */
+ * lane, mask all ones), so the same bits.  GATHER_F and GATHER_U stay per lane.  Whether either AVX2
+ * gather beats per-lane loads is unmeasured: the Zen 3 figures once cited here timed one build against
+ * itself (docs/PERFORMANCE.md, "Hardware gathers on AVX2"); studies/gathers.py on an AVX2 host decides. */
 typedef int __attribute__((vector_size(16))) hw_v4si;
 typedef double __attribute__((vector_size(32))) hw_v4df;
 /* OpenCL vectors and the builtin's vector types share their bits, not their type. */

@@ -25,8 +25,13 @@ from ibao_cl.runtime import Runtime
 METHODS = ("ssao-raw", "ssao", "hbao", "gtao", "vbao", "ibao")
 
 
-def _with_builtins(rt: Runtime, value: int):
-    """Make ``rt`` build every program with ``IBAO_POCL_BUILTINS=value`` (this object only)."""
+def _with_builtins(rt: Runtime, value: int) -> None:
+    """Make ``rt`` build and look up every program with ``IBAO_POCL_BUILTINS=value`` (this object only).
+
+    A pipeline looks its kernels up at every launch, so the switch must be set before each call of a
+    variant's pipeline, not only while it is built: timed with the class's options restored, every
+    variant would run the default build.
+    """
     build_options = Runtime.build_options.__get__(rt)
     rt.build_options = lambda defines: build_options({**defines, "IBAO_POCL_BUILTINS": value})
 
@@ -48,13 +53,14 @@ def main(argv=None) -> int:
             enqueue = methods.method(name).pipeline(frame, {"radius": nave.radius, "samples": 16}, out)
             enqueue()[-1].wait()  # builds this variant's programs, first touches
             runs[name, value] = (enqueue, out)
-    del rt.build_options
     times = {key: [] for key in runs}
     for _ in range(args.rounds):
         for key, (enqueue, _) in runs.items():
+            _with_builtins(rt, key[1])
             events = enqueue()
             events[-1].wait()
             times[key].append((events[-1].profile.end - events[0].profile.start) * 1e-6)
+    del rt.build_options
     print(f"{rt.info.label}; nave 1280x720, 16 samples; medians of {args.rounds} interleaved rounds")
     print("| method | per-lane loads, ms | hardware gathers, ms | × | same bits |\n|---|---:|---:|---:|---|")
     for name in METHODS:
