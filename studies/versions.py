@@ -12,6 +12,13 @@ rendered once by the current checkout.  16 samples, radius 1; IBAO is its
 whole pass (surfel prepass included where the commit has one).  Every pass
 measures all commits in turn; the table reports the median of the passes.
 Run it from a checkout (it needs git).
+
+What it measures is fixed across commits, not today's defaults: IBAO as its commit's ``enqueue_ibao``
+runs it (surfel prepass, mip chain and de-interleaving filter where the commit has them) at
+max_radius_px 32, bias 0.1, strength 1 and the commit's other defaults; SSAO's raw sampling pass; and the
+bilateral filter at BilateralParams' own defaults (blur radius and tolerances of the filter alone, not
+the filter as ``ssao()`` runs it).  So its columns compare kernels across commits; for the methods at
+their defaults, side by side, use studies/ibao_passes.py or ``python -m ibao_cl bench``.
 """
 
 from __future__ import annotations
