@@ -28,7 +28,7 @@ import numpy as np
 
 import ibao_cl.runtime as runtime
 
-#: The patterns of rows i % 8 = 0..7 (rows 4 apart take patterns 4 apart, as the tile's slots do).
+#: The patterns of rows i % 8 = 0..7: the 4x4 tile's slots (ibao_cl.ibao.TILE_SLOTS) of its first two rows, in order.
 ROW_ORDER = (0, 4, 1, 5, 6, 2, 7, 3)
 #: Kernel text the variant edits: the sampling pass's pattern row, for lane vectors and for one lane.
 PATTERN_ROWS = (
