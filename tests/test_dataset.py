@@ -170,25 +170,36 @@ def test_double_buffering_submits_the_next_frame_before_waiting_for_one(frames, 
         assert r.events["passes"][-1].profile.end <= r.events["download"].profile.start
 
 
+def _idle_threads(*runtimes) -> set:
+    """The pool's idle device threads of ``runtimes`` (the ones their next run takes)."""
+    with dataset._POOL.lock:
+        return {t for r in runtimes for t in dataset._POOL.idle.get(r, [])}
+
+
 def test_stopping_early_frees_the_device_threads_which_the_next_run_reuses(frames, rt):
     second = ibao_cl.Runtime("pocl")
     iterator = ibao_cl.map_frames(frames * 4, CAMERA, devices=[rt, second], **PARAMS)
     next(iterator)
     iterator.close()
     assert dataset._POOL.busy == 0
-    threads = {t for t in threading.enumerate() if t.name.startswith("ibao_cl-dataset")}
+    # Only these runtimes' idle threads: a thread beyond a runtime's IDLE_THREADS, or one of an earlier
+    # test's collected runtime, may still be ending while this test runs.
+    threads, started = _idle_threads(rt, second), dataset._POOL.started
+    second_threads = {t for t in threads if t.runtime_ref() is second}
+    assert second_threads
     for _ in range(3):  # one call after another: the same device threads (their queues and buffers) serve them
         assert len(list(ibao_cl.map_frames(frames[:3], CAMERA, devices=[rt, second], **PARAMS))) == 3
         deadline = time.monotonic() + 30  # a run's threads go back to the pool just after its last frame
         while dataset._POOL.busy and time.monotonic() < deadline:
             time.sleep(0.01)
-    assert {t for t in threading.enumerate() if t.name.startswith("ibao_cl-dataset")} == threads
+    assert dataset._POOL.started == started  # no thread was started for them
+    assert _idle_threads(rt, second) == threads
     del iterator, second
     import gc
 
     gc.collect()
     deadline = time.monotonic() + 10
-    while len([t for t in threading.enumerate() if t.name.startswith("ibao_cl-dataset")]) >= len(threads):
+    while any(t.is_alive() for t in second_threads):
         assert time.monotonic() < deadline, "the collected runtime's idle thread did not end"
         time.sleep(0.01)
 
