@@ -219,7 +219,21 @@ inline float8 hw_gather4_pairs(const ulong base, const int4 index) {
 #endif
 #define v_min(a, b) ((b) < (a) ? (b) : (a))
 #define v_max(a, b) ((b) > (a) ? (b) : (a))
+#if LANES == 16 && IBAO_POCL_BUILTINS && defined(__AVX512F__)
+/* x86's max(a, b) is (a > b) ? a : b and its min(a, b) (a < b) ? a : b, so max(0, x) and min(1, y) are
+ * v_max(x, 0) and v_min(y, 1) exactly, NaN and -0 included: the same bits.  Written as selects, LLVM 15
+ * turned the pair into five mask operations after the max instead of one min. */
+inline vfloat v_sat(const vfloat x) {
+    hw_floats in, zero, one, out;
+    in.e = x;
+    zero.e = (vfloat)0.0f;
+    one.e = (vfloat)1.0f;
+    out.v = __builtin_ia32_minps512(one.v, __builtin_ia32_maxps512(zero.v, in.v, 4), 4);
+    return out.e;
+}
+#else
 #define v_sat(x) v_min(v_max((x), (vfloat)0.0f), (vfloat)1.0f)
+#endif
 #define v_select(mask, yes, no) ((mask) ? (yes) : (no))
 /* Lane masks are what comparisons return: -1/0 per lane for vectors, 1/0 for
  * scalars; combine them with & | !.  ALL_LANES turns a condition on scalars
