@@ -316,6 +316,21 @@ __kernel void ibao_surfel_mip(__global surfel *chain, const int src_base, const 
     }
 }
 
+/* Samples whose texels step 1 finds before step 2 reads them (see the sampling loop below). */
+#define SAMPLE_CHUNK 8
+
+/* A sample's texel as step 1 finds it. */
+typedef struct {
+    vint inside;               /* the sample counts: a surface pixel, q in the image, not p's own texel */
+    vint index;                /* q's texel in `surfels` (with the chain: on q's level) */
+    vint qx, qy;               /* q's pixel */
+    vint lx, ly;               /* q's texel on its level (the pixel without the chain) */
+#if IBAO_MIP_LEVELS
+    vint level;                /* q's level of the chain */
+#endif
+    vfloat centre_x, centre_y; /* the texel's centre, pixels */
+} sample_texel;
+
 __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, area per pixel), `pitch` per row */
                    __global const uint *normals,   /* octahedral view-space normals */
                    __global float *ao,             /* out: ambient accessibility (interleaved: open^(1/8)) */
@@ -394,112 +409,139 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
     /* This row of the tile: its columns' offsets are float8 (x0..x3, y0..y3) per sample. */
     __constant const float8 *tile_row = (__constant const float8 *)pattern + (l.i % 4) * NS;
 #endif
-    for (int k = 0; k < NS; ++k) {
+    /* The samples go in chunks of SAMPLE_CHUNK: step 1 finds every texel of a chunk before step 2 reads
+     * any, so that a chunk's reads and form factors overlap instead of each sample waiting on its own
+     * address arithmetic (docs/PERFORMANCE.md, "Addresses first"). Each sample's operations are the
+     * same, in the same order: the same bits. */
+    for (int k0 = 0; k0 < NS; k0 += SAMPLE_CHUNK) {
+        sample_texel texels[SAMPLE_CHUNK];
+        for (int c = 0; c < SAMPLE_CHUNK && k0 + c < NS; ++c) {
+            const int k = k0 + c;
 #if IBAO_INTERLEAVED && LANES == 1
-        const int b = l.j % 4;
-        const float off_x = pattern[(l.i % 4 * NS + k) * 8 + b], off_y = pattern[(l.i % 4 * NS + k) * 8 + 4 + b];
+            const int b = l.j % 4;
+            const float off_x = pattern[(l.i % 4 * NS + k) * 8 + b], off_y = pattern[(l.i % 4 * NS + k) * 8 + 4 + b];
 #elif IBAO_INTERLEAVED
-        const float8 both = tile_row[k];
+            const float8 both = tile_row[k];
 #if LANES == 4
-        const vfloat off_x = both.lo, off_y = both.hi;
+            const vfloat off_x = both.lo, off_y = both.hi;
 #elif LANES == 8
-        const vfloat off_x = (vfloat)(both.lo, both.lo), off_y = (vfloat)(both.hi, both.hi);
+            const vfloat off_x = (vfloat)(both.lo, both.lo), off_y = (vfloat)(both.hi, both.hi);
 #else
-        const vfloat off_x = (vfloat)(both.lo, both.lo, both.lo, both.lo);
-        const vfloat off_y = (vfloat)(both.hi, both.hi, both.hi, both.hi);
+            const vfloat off_x = (vfloat)(both.lo, both.lo, both.lo, both.lo);
+            const vfloat off_y = (vfloat)(both.hi, both.hi, both.hi, both.hi);
 #endif
 #else
-        const float off_x = pattern[2 * k], off_y = pattern[2 * k + 1];
+            const float off_x = pattern[2 * k], off_y = pattern[2 * k + 1];
 #endif
-        const vfloat qxf = v_floor(centre_x + r_px * off_x); /* texel column and row of q */
-        const vfloat qyf = v_floor(centre_y + r_px * off_y);
-        const vint qx = v_int(qxf), qy = v_int(qyf);
+            const vfloat qxf = v_floor(centre_x + r_px * off_x); /* texel column and row of q */
+            const vfloat qyf = v_floor(centre_y + r_px * off_y);
+            const vint qx = v_int(qxf), qy = v_int(qyf);
 #if IBAO_MIP_LEVELS
-        /* q's level m = ceil(log4 x), x = (rho / max_radius_px)^2, clamped to [0, L]: ceil(log2 x) is
-         * the exponent of x's bits less one ulp (an exact power of two falls below), and
-         * ceil(log4 x) = ceil(ceil(log2 x) / 2).  Then its texel (lx, ly) on level m and the
-         * texel's index in the chain (level 0: the frame's rows; level m >= 1: its rows of the stack;
-         * a shift by -1 is one by 31 in OpenCL, and level 0 selects it away). */
-        const vfloat x_reach = reach_scale * (off_x * off_x + off_y * off_y);
-        const vint log2_ceil = ((v_as_int(x_reach) - 1) >> 23) - 126;
-        const vint level = v_min(v_max((log2_ceil + 1) >> 1, (vint)0), (vint)IBAO_MIP_LEVELS);
-        const vint lx = qx >> level, ly = qy >> level;
-        const vint coarse = level > 0;
-        const vint chain_row = v_select(coarse, (vint)coarse_rows - ((vint)coarse_rows >> (level - 1)) + ly, ly);
-        const vint level_index = v_select(coarse, (vint)coarse_base, (vint)0) +
-                                 chain_row * v_select(coarse, (vint)coarse_pitch, (vint)pitch) + lx;
-        const vint own_x = l.j >> level, own_y = (vint)l.i >> level;
-        const vfloat texel = v_float((vint)1 << level); /* the level's texel, in pixels */
+            /* q's level m = ceil(log4 x), x = (rho / max_radius_px)^2, clamped to [0, L]: ceil(log2 x) is
+             * the exponent of x's bits less one ulp (an exact power of two falls below), and
+             * ceil(log4 x) = ceil(ceil(log2 x) / 2).  Then its texel (lx, ly) on level m and the
+             * texel's index in the chain (level 0: the frame's rows; level m >= 1: its rows of the stack;
+             * a shift by -1 is one by 31 in OpenCL, and level 0 selects it away). */
+            const vfloat x_reach = reach_scale * (off_x * off_x + off_y * off_y);
+            const vint log2_ceil = ((v_as_int(x_reach) - 1) >> 23) - 126;
+            const vint level = v_min(v_max((log2_ceil + 1) >> 1, (vint)0), (vint)IBAO_MIP_LEVELS);
+            const vint lx = qx >> level, ly = qy >> level;
+            const vint coarse = level > 0;
+            const vint chain_row = v_select(coarse, (vint)coarse_rows - ((vint)coarse_rows >> (level - 1)) + ly, ly);
+            const vint level_index = v_select(coarse, (vint)coarse_base, (vint)0) +
+                                     chain_row * v_select(coarse, (vint)coarse_pitch, (vint)pitch) + lx;
+            const vint own_x = l.j >> level, own_y = (vint)l.i >> level;
+            const vfloat texel = v_float((vint)1 << level); /* the level's texel, in pixels */
 #else
-        const vint lx = qx, ly = qy, own_x = l.j, own_y = l.i;
-        const int level = 0;
+            const vint lx = qx, ly = qy, own_x = l.j, own_y = l.i;
+            const int level = 0;
 #endif
-        const vint inside = surf & (qx >= 0) & (qx < width) & (qy >= 0) & (qy < height) &
-                            ((lx != own_x) | (ly != own_y));
-#if IBAO_LOCAL_TILE && IBAO_MIP_LEVELS
-        /* Level 0 lies within max_radius_px + 1 < apron of p, in the tile; coarser levels are global. */
-        vfloat d_q, a_q;
-        if (level == 0) {
-            const surfel s_q = tile[inside ? (qy - tile_y0) * TILE_W + (qx - tile_x0) : 0];
-            SURFEL_FIELDS(s_q, d_q, a_q);
-        } else {
-            LOAD_SURFEL_IF(inside, BUF_MIP(level), surfels, level_index, l.index, lx, ly, d_q, a_q);
-            TRACE_FETCH_AT(2 + TILE_LOADS + k, inside, BUF_MIP(level), lx, ly);
+            const vint inside = surf & (qx >= 0) & (qx < width) & (qy >= 0) & (qy < height) &
+                                ((lx != own_x) | (ly != own_y));
+            /* Sample k's texel for step 2 (its centre as step 2 reads it: the same operations, the same bits). */
+            sample_texel *const found = &texels[c];
+            found->inside = inside;
+            found->qx = qx;
+            found->qy = qy;
+            found->lx = lx;
+            found->ly = ly;
+#if IBAO_MIP_LEVELS
+            found->level = level;
+            found->index = level_index;
+            found->centre_x = (v_float(lx) + 0.5f) * texel;
+            found->centre_y = (v_float(ly) + 0.5f) * texel;
+#else
+            found->index = qy * pitch + qx;
+            found->centre_x = qxf + 0.5f;
+            found->centre_y = qyf + 0.5f;
+#endif
         }
+        for (int c = 0; c < SAMPLE_CHUNK && k0 + c < NS; ++c) {
+            const int k = k0 + c;
+            const sample_texel texel_k = texels[c];
+            const vint inside = texel_k.inside, qx = texel_k.qx, qy = texel_k.qy, lx = texel_k.lx, ly = texel_k.ly;
+#if IBAO_MIP_LEVELS
+            const vint level = texel_k.level;
+#else
+            const int level = 0;
+#endif
+#if IBAO_LOCAL_TILE && IBAO_MIP_LEVELS
+            /* Level 0 lies within max_radius_px + 1 < apron of p, in the tile; coarser levels are global. */
+            vfloat d_q, a_q;
+            if (level == 0) {
+                const surfel s_q = tile[inside ? (qy - tile_y0) * TILE_W + (qx - tile_x0) : 0];
+                SURFEL_FIELDS(s_q, d_q, a_q);
+            } else {
+                LOAD_SURFEL_IF(inside, BUF_MIP(level), surfels, texel_k.index, l.index, lx, ly, d_q, a_q);
+                TRACE_FETCH_AT(2 + TILE_LOADS + k, inside, BUF_MIP(level), lx, ly);
+            }
 #elif IBAO_LOCAL_TILE
-        /* |q - p| <= max_radius_px + 1 < apron: inside lanes read inside the tile. */
-        const int q_tile = inside ? (qy - tile_y0) * TILE_W + (qx - tile_x0) : 0;
-        const surfel s_q = tile[q_tile];
-        vfloat d_q, a_q;
-        SURFEL_FIELDS(s_q, d_q, a_q);
+            /* |q - p| <= max_radius_px + 1 < apron: inside lanes read inside the tile. */
+            const int q_tile = inside ? (qy - tile_y0) * TILE_W + (qx - tile_x0) : 0;
+            const surfel s_q = tile[q_tile];
+            vfloat d_q, a_q;
+            SURFEL_FIELDS(s_q, d_q, a_q);
 #else
-#if IBAO_MIP_LEVELS
-        const vint q_index = level_index;
-#else
-        const vint q_index = qy * pitch + qx;
+            const vint q_index = texel_k.index;
+            vfloat d_q, a_q;
+            LOAD_SURFEL_IF(inside, BUF_MIP(level), surfels, q_index, l.index, lx, ly, d_q, a_q);
+            TRACE_FETCH_AT(2 + k, inside, BUF_MIP(level), lx, ly);
 #endif
-        vfloat d_q, a_q;
-        LOAD_SURFEL_IF(inside, BUF_MIP(level), surfels, q_index, l.index, lx, ly, d_q, a_q);
-        TRACE_FETCH_AT(2 + k, inside, BUF_MIP(level), lx, ly);
-#endif
-        const vint use = inside & (d_q > 0.0f);
+            const vint use = inside & (d_q > 0.0f);
 #if IBAO_INTERLEAVED
-        const vfloat share_k = share * share_weights[k]; /* sample k's ring's share of the region */
+            const vfloat share_k = share * share_weights[k]; /* sample k's ring's share of the region */
 #else
-        const vfloat share_k = share;
+            const vfloat share_k = share;
 #endif
 
-        /* Step 2: the surfel of sample q at its texel's centre (lanes that do not use q compute
-         * values that the final select discards, NaN included). */
-#if IBAO_MIP_LEVELS
-        const vec3 q = unproject(cam, (v_float(lx) + 0.5f) * texel, (v_float(ly) + 0.5f) * texel, d_q);
-#else
-        const vec3 q = unproject(cam, qxf + 0.5f, qyf + 0.5f, d_q);
-#endif
+            /* Step 2: the surfel of sample q at its texel's centre (lanes that do not use q compute
+             * values that the final select discards, NaN included). */
+            const vec3 q = unproject(cam, texel_k.centre_x, texel_k.centre_y, d_q);
 
-        /* Step 3: the form factor of the surfel as seen from p, with one
-         * division for it and for 1/|v| (A/pi = share_k * a_q):
-         *   Bunnell's 1 - 1/sqrt(1 + A/(pi |v|^2)) = 1 - |v| / sqrt(|v|^2 + A/pi),
-         *   the disk's A / (pi |v|^2 + A) = (A/pi) / (|v|^2 + A/pi). */
-        const vec3 to_q = v3_sub(q, p);
-        const vfloat dist2 = v3_dot(to_q, to_q);
-        const vfloat dist = v_sqrt(dist2);
+            /* Step 3: the form factor of the surfel as seen from p, with one
+             * division for it and for 1/|v| (A/pi = share_k * a_q):
+             *   Bunnell's 1 - 1/sqrt(1 + A/(pi |v|^2)) = 1 - |v| / sqrt(|v|^2 + A/pi),
+             *   the disk's A / (pi |v|^2 + A) = (A/pi) / (|v|^2 + A/pi). */
+            const vec3 to_q = v3_sub(q, p);
+            const vfloat dist2 = v3_dot(to_q, to_q);
+            const vfloat dist = v_sqrt(dist2);
 #if IBAO_FORM == IBAO_FORM_BUNNELL
-        const vfloat reach = v_sqrt(dist2 + share_k * a_q);
-        const vfloat inv = 1.0f / (dist * reach);
-        const vfloat inv_dist = reach * inv;
-        const vfloat form = 1.0f - dist2 * inv;
+            const vfloat reach = v_sqrt(dist2 + share_k * a_q);
+            const vfloat inv = 1.0f / (dist * reach);
+            const vfloat inv_dist = reach * inv;
+            const vfloat form = 1.0f - dist2 * inv;
 #else
-        const vfloat area_pi = share_k * a_q;
-        const vfloat spread = dist2 + area_pi;
-        const vfloat inv = 1.0f / (dist * spread);
-        const vfloat inv_dist = spread * inv;
-        const vfloat form = area_pi * dist * inv;
+            const vfloat area_pi = share_k * a_q;
+            const vfloat spread = dist2 + area_pi;
+            const vfloat inv = 1.0f / (dist * spread);
+            const vfloat inv_dist = spread * inv;
+            const vfloat form = area_pi * dist * inv;
 #endif
-        const vfloat receiver = v_sat(v3_dot(n_gain, to_q) * inv_dist - gain_bias);
-        const vfloat fade = v_sat(fade_at - dist * inv_fade);
-        const vfloat occ = v_select(use, form * receiver * fade, (vfloat)0.0f);
-        open = open * (1.0f - occ);
+            const vfloat receiver = v_sat(v3_dot(n_gain, to_q) * inv_dist - gain_bias);
+            const vfloat fade = v_sat(fade_at - dist * inv_fade);
+            const vfloat occ = v_select(use, form * receiver * fade, (vfloat)0.0f);
+            open = open * (1.0f - occ);
+        }
     }
 #if IBAO_INTERLEAVED
     /* open^(1/8) for the filter, whose columns pass maps it (ibao_deinterleave_columns). */

@@ -17,8 +17,9 @@ What it measures is fixed across commits, not today's defaults: IBAO as its comm
 runs it (surfel prepass, mip chain and de-interleaving filter where the commit has them) at
 max_radius_px 32, bias 0.1, strength 1 and the commit's other defaults; SSAO's raw sampling pass; and the
 bilateral filter at BilateralParams' own defaults (blur radius and tolerances of the filter alone, not
-the filter as ``ssao()`` runs it).  So its columns compare kernels across commits; for the methods at
-their defaults, side by side, use studies/ibao_passes.py or ``python -m ibao_cl bench``.
+the filter as ``ssao()`` runs it).  Commits whose registry has pipelines (ibao_cl.methods) add a column
+per method at that commit's defaults, every pass of it ("ssao, defaults" is SSAO + bilateral as
+``ssao()`` runs it).  ``--rounds`` sets the timed runs per commit and pass (default 7).
 """
 
 from __future__ import annotations
@@ -42,9 +43,11 @@ import numpy as np
 import ibao_cl
 from ibao_cl.frame import upload_frame
 ib, ss, bl = (importlib.import_module(f"ibao_cl.{m}") for m in ("ibao", "ssao", "bilateral"))
+DEFAULT_METHODS = ("ibao", "ssao", "hbao", "gtao", "vbao")
 depth, normals = np.load(sys.argv[1]), np.load(sys.argv[2])
 camera = ibao_cl.Camera.from_fov(depth.shape[1], depth.shape[0], 60.0)
 lanes = int(os.environ.get("IBAO_VERSIONS_LANES", "0"))
+ROUNDS = int(os.environ.get("IBAO_VERSIONS_ROUNDS", "7"))
 frame = upload_frame(depth, camera, normals, lanes=lanes) if lanes else upload_frame(depth, camera, normals)
 rt = frame.runtime
 
@@ -64,6 +67,13 @@ if hasattr(ib, "enqueue_surfels"):
     surfels = (ib.surfel_buffer(frame, ip) if hasattr(ib, "surfel_buffer")  # with the mip chain
                else rt.buffer("versions:surfels", frame.shape.padded_pixels * 8))
     cases["ibao"] = lambda: [ib.enqueue_surfels(frame, ip, surfels), ib.enqueue_ibao(frame, ip, out, surfels=surfels)]
+try:  # commits with the registry's pipelines: every method at that commit's defaults, all its passes
+    from ibao_cl import methods as registry
+    for name in DEFAULT_METHODS:
+        buffer = rt.buffer(f"versions:defaults:{name}", frame.shape.padded_pixels * 4)
+        cases[f"{name}, defaults"] = registry.method(name).pipeline(frame, {"radius": 1.0, "samples": 16}, buffer)
+except (ImportError, AttributeError, KeyError, TypeError):
+    pass
 
 def span(events):
     events[-1].wait()
@@ -72,7 +82,7 @@ def span(events):
 for run in cases.values():
     span(run())
 times = {k: [] for k in cases}
-for _ in range(7):
+for _ in range(ROUNDS):
     for k, run in cases.items():
         times[k].append(span(run()))
 print(json.dumps({k: float(np.median(v)) for k, v in times.items()}))
@@ -100,8 +110,8 @@ def checkout(commit: str, folder: Path) -> Path:
     return tree
 
 
-def measure(tree: Path, depth: Path, normals: Path, lanes: int | None) -> dict:
-    env = {**os.environ, "PYTHONPATH": str(tree / "src")}
+def measure(tree: Path, depth: Path, normals: Path, lanes: int | None, rounds: int) -> dict:
+    env = {**os.environ, "PYTHONPATH": str(tree / "src"), "IBAO_VERSIONS_ROUNDS": str(rounds)}
     if lanes:
         env["IBAO_VERSIONS_LANES"] = str(lanes)
     out = subprocess.run([sys.executable, "-c", MEASURE, str(depth), str(normals)], env=env, check=True,
@@ -113,6 +123,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("commits", nargs="+", help="commits to measure (HEAD: the current checkout's commit)")
     parser.add_argument("--passes", type=int, default=2, help="passes over all commits (default 2)")
+    parser.add_argument("--rounds", type=int, default=7, help="timed runs per commit and pass (default 7)")
     parser.add_argument("--lanes", type=int, default=None,
                         help="fix the pixels per work-item of every kernel (commits that have lane counts)")
     args = parser.parse_args()
@@ -124,15 +135,17 @@ def main() -> None:
             results = {c: [] for c in args.commits}
             for _ in range(args.passes):
                 for commit, tree in trees.items():
-                    results[commit].append(measure(tree, depth, normals, args.lanes))
+                    results[commit].append(measure(tree, depth, normals, args.lanes, args.rounds))
         finally:
             for tree in trees.values():
                 subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)],
                                capture_output=True)
-    print("| commit | IBAO ms | SSAO ms | bilateral ms |\n|---|---:|---:|---:|")
+    columns = ["ibao", "ssao", "bilateral"] + sorted({k for runs in results.values() for k in runs[0]} -
+                                                     {"ibao", "ssao", "bilateral"})
+    print("| commit | " + " | ".join(f"{c} ms" for c in columns) + " |\n|---|" + "---:|" * len(columns))
     for commit, runs in results.items():
         med = {k: float(np.median([r[k] for r in runs])) for k in runs[0]}
-        print(f"| {commit} | {med['ibao']:.1f} | {med['ssao']:.1f} | {med['bilateral']:.1f} |")
+        print(f"| {commit} | " + " | ".join(f"{med[c]:.2f}" if c in med else "–" for c in columns) + " |")
 
 
 if __name__ == "__main__":
