@@ -34,6 +34,16 @@
  * seen exactly edge-on gets an unbounded bias, that is, no self-occlusion. */
 #define MIN_PLANE_TERM 1e-12f
 
+/* Samples that steps 2-3 place and project before step 4 reads their texels (see the sampling loop below). */
+#define SAMPLE_CHUNK 8
+
+/* A sample as step 3 leaves it. */
+typedef struct {
+    vfloat depth;   /* the sample point's view depth */
+    vint inside;    /* in front of the camera, projected into the image, from a surface pixel */
+    vint sx, sy;    /* its nearest texel (0 where not inside) */
+} sample_texel;
+
 __kernel void ssao(__global const float *depth,      /* linear view depth, `pitch` per row */
                    __global const uint *normals,     /* octahedral view-space normals */
                    __global float *ao,               /* out: raw (noisy) accessibility */
@@ -78,32 +88,48 @@ __kernel void ssao(__global const float *depth,      /* linear view depth, `pitc
 #endif
 
     vfloat occlusion = 0.0f;
-    for (int k = 0; k < NS; ++k) {
-        const float kx = radius * kernel3[3 * k], ky = radius * kernel3[3 * k + 1],
-                    kz = radius * kernel3[3 * k + 2];
-        const vec3 sample = make_vec3(p.x + (kx * t.x + ky * bt.x + kz * n.x),
-                                      p.y + (kx * t.y + ky * bt.y + kz * n.y),
-                                      p.z + (kx * t.z + ky * bt.z + kz * n.z));
-        /* Steps 3-4: project and read the nearest texel. */
-        const vfloat sample_depth = -sample.z;
-        vfloat su, sv;
-        project(cam, sample, &su, &sv);
-        const vint inside = surf & (sample_depth > 0.0f) & (su >= 0.0f) & (su < (float)width) &
+    /* The samples go in chunks of SAMPLE_CHUNK: steps 2-3 place and project every sample of a chunk before step 4 reads
+     * any, so that a chunk's reads overlap instead of each sample waiting on its own projection
+     * (docs/PERFORMANCE.md, "Addresses first"; IBAO's loop does the same). Each sample's operations are
+     * the same, in the same order: the same bits. */
+    for (int k0 = 0; k0 < NS; k0 += SAMPLE_CHUNK) {
+        sample_texel texels[SAMPLE_CHUNK];
+        for (int c = 0; c < SAMPLE_CHUNK && k0 + c < NS; ++c) {
+            const int k = k0 + c;
+            const float kx = radius * kernel3[3 * k], ky = radius * kernel3[3 * k + 1],
+                        kz = radius * kernel3[3 * k + 2];
+            const vec3 sample = make_vec3(p.x + (kx * t.x + ky * bt.x + kz * n.x),
+                                          p.y + (kx * t.y + ky * bt.y + kz * n.y),
+                                          p.z + (kx * t.z + ky * bt.z + kz * n.z));
+            /* Step 3: project; the nearest texel. */
+            vfloat su, sv;
+            project(cam, sample, &su, &sv);
+            sample_texel *const found = &texels[c];
+            found->depth = -sample.z;
+            found->inside = surf & (found->depth > 0.0f) & (su >= 0.0f) & (su < (float)width) &
                             (sv >= 0.0f) & (sv < (float)height);
-        const vint sx = v_int(v_floor(v_select(inside, su, (vfloat)0.0f)));
-        const vint sy = v_int(v_floor(v_select(inside, sv, (vfloat)0.0f)));
-        const vfloat d_s = LOAD_F_IF(inside, BUF_DEPTH, depth, sy * pitch + sx, l.index, sx, sy);
-        TRACE_FETCH_AT(2 + k, inside, BUF_DEPTH, sx, sy);
-        /* Step 5: the 1-D occlusion function of the depth difference. */
+            found->sx = v_int(v_floor(v_select(found->inside, su, (vfloat)0.0f)));
+            found->sy = v_int(v_floor(v_select(found->inside, sv, (vfloat)0.0f)));
+        }
+        for (int c = 0; c < SAMPLE_CHUNK && k0 + c < NS; ++c) {
+            const int k = k0 + c;
+            const sample_texel found = texels[c];
+            const vfloat sample_depth = found.depth;
+            const vint inside = found.inside, sx = found.sx, sy = found.sy;
+            /* Step 4: read it. */
+            const vfloat d_s = LOAD_F_IF(inside, BUF_DEPTH, depth, sy * pitch + sx, l.index, sx, sy);
+            TRACE_FETCH_AT(2 + k, inside, BUF_DEPTH, sx, sy);
+            /* Step 5: the 1-D occlusion function of the depth difference. */
 #if IBAO_ORTHO
-        const vfloat sample_bias = bias + slope;
+            const vfloat sample_bias = bias + slope;
 #else
-        const vfloat sample_bias = bias + slope * sample_depth * sample_depth;
+            const vfloat sample_bias = bias + slope * sample_depth * sample_depth;
 #endif
-        const vint occluder = inside & HAS_SURFACE(d_s) & (d_s < sample_depth - sample_bias);
-        const vfloat gap = v_abs(d - d_s);
-        const vfloat range = v_select(gap <= radius, (vfloat)1.0f, v_smoothstep01(radius / gap));
-        occlusion = occlusion + v_select(occluder, range, (vfloat)0.0f);
+            const vint occluder = inside & HAS_SURFACE(d_s) & (d_s < sample_depth - sample_bias);
+            const vfloat gap = v_abs(d - d_s);
+            const vfloat range = v_select(gap <= radius, (vfloat)1.0f, v_smoothstep01(radius / gap));
+            occlusion = occlusion + v_select(occluder, range, (vfloat)0.0f);
+        }
     }
     /* Step 6: A^power (v_power_eighths, common.h). */
     const vfloat x = v_sat(1.0f - intensity * occlusion / (float)NS);
