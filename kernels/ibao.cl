@@ -322,13 +322,13 @@ __kernel void ibao_surfel_mip(__global surfel *chain, const int src_base, const 
 /* A sample's texel as step 1 finds it. */
 typedef struct {
     vint inside;               /* the sample counts: a surface pixel, q in the image, not p's own texel */
-    vint index;                /* q's texel in `surfels` (with the chain: on q's level) */
+    vint index;                /* q's texel in `surfels` (with the chain: on q's level); p's own where not inside */
+    vfloat centre_x, centre_y; /* the texel's centre, pixels */
+#if LANES == 1                 /* for the local tile and the traces */
     vint qx, qy;               /* q's pixel */
     vint lx, ly;               /* q's texel on its level (the pixel without the chain) */
-#if IBAO_MIP_LEVELS
-    vint level;                /* q's level of the chain */
+    vint level;                /* q's level of the chain (0 without it) */
 #endif
-    vfloat centre_x, centre_y; /* the texel's centre, pixels */
 } sample_texel;
 
 __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, area per pixel), `pitch` per row */
@@ -461,29 +461,29 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
             /* Sample k's texel for step 2 (its centre as step 2 reads it: the same operations, the same bits). */
             sample_texel *const found = &texels[c];
             found->inside = inside;
+#if IBAO_MIP_LEVELS
+            found->index = v_select(inside, level_index, l.index);
+            found->centre_x = (v_float(lx) + 0.5f) * texel;
+            found->centre_y = (v_float(ly) + 0.5f) * texel;
+#else
+            found->index = v_select(inside, qy * pitch + qx, l.index);
+            found->centre_x = qxf + 0.5f;
+            found->centre_y = qyf + 0.5f;
+#endif
+#if LANES == 1
             found->qx = qx;
             found->qy = qy;
             found->lx = lx;
             found->ly = ly;
-#if IBAO_MIP_LEVELS
             found->level = level;
-            found->index = level_index;
-            found->centre_x = (v_float(lx) + 0.5f) * texel;
-            found->centre_y = (v_float(ly) + 0.5f) * texel;
-#else
-            found->index = qy * pitch + qx;
-            found->centre_x = qxf + 0.5f;
-            found->centre_y = qyf + 0.5f;
 #endif
         }
         for (int c = 0; c < SAMPLE_CHUNK && k0 + c < NS; ++c) {
             const int k = k0 + c;
             const sample_texel texel_k = texels[c];
-            const vint inside = texel_k.inside, qx = texel_k.qx, qy = texel_k.qy, lx = texel_k.lx, ly = texel_k.ly;
-#if IBAO_MIP_LEVELS
-            const vint level = texel_k.level;
-#else
-            const int level = 0;
+            const vint inside = texel_k.inside;
+#if LANES == 1
+            const vint qx = texel_k.qx, qy = texel_k.qy, lx = texel_k.lx, ly = texel_k.ly, level = texel_k.level;
 #endif
 #if IBAO_LOCAL_TILE && IBAO_MIP_LEVELS
             /* Level 0 lies within max_radius_px + 1 < apron of p, in the tile; coarser levels are global. */

@@ -41,7 +41,10 @@
 typedef struct {
     vfloat depth;   /* the sample point's view depth */
     vint inside;    /* in front of the camera, projected into the image, from a surface pixel */
-    vint sx, sy;    /* its nearest texel (0 where not inside) */
+    vint index;     /* its nearest texel; p's own where not inside */
+#if LANES == 1      /* for the traces */
+    vint sx, sy;    /* that texel's column and row (0 where not inside) */
+#endif
 } sample_texel;
 
 __kernel void ssao(__global const float *depth,      /* linear view depth, `pitch` per row */
@@ -108,16 +111,24 @@ __kernel void ssao(__global const float *depth,      /* linear view depth, `pitc
             found->depth = -sample.z;
             found->inside = surf & (found->depth > 0.0f) & (su >= 0.0f) & (su < (float)width) &
                             (sv >= 0.0f) & (sv < (float)height);
-            found->sx = v_int(v_floor(v_select(found->inside, su, (vfloat)0.0f)));
-            found->sy = v_int(v_floor(v_select(found->inside, sv, (vfloat)0.0f)));
+            const vint sx = v_int(v_floor(v_select(found->inside, su, (vfloat)0.0f)));
+            const vint sy = v_int(v_floor(v_select(found->inside, sv, (vfloat)0.0f)));
+            found->index = v_select(found->inside, sy * pitch + sx, l.index);
+#if LANES == 1
+            found->sx = sx;
+            found->sy = sy;
+#endif
         }
         for (int c = 0; c < SAMPLE_CHUNK && k0 + c < NS; ++c) {
             const int k = k0 + c;
             const sample_texel found = texels[c];
             const vfloat sample_depth = found.depth;
-            const vint inside = found.inside, sx = found.sx, sy = found.sy;
+            const vint inside = found.inside;
+#if LANES == 1
+            const vint sx = found.sx, sy = found.sy;
+#endif
             /* Step 4: read it. */
-            const vfloat d_s = LOAD_F_IF(inside, BUF_DEPTH, depth, sy * pitch + sx, l.index, sx, sy);
+            const vfloat d_s = LOAD_F_IF(inside, BUF_DEPTH, depth, found.index, l.index, sx, sy);
             TRACE_FETCH_AT(2 + k, inside, BUF_DEPTH, sx, sy);
             /* Step 5: the 1-D occlusion function of the depth difference. */
 #if IBAO_ORTHO
