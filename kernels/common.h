@@ -524,6 +524,17 @@ inline vuint oct_encode(vec3 n) {
 #define LOAD_U_IF(mask, buf, p, i, safe, x, y) GATHER_U(p, v_select(mask, i, safe))
 #endif
 
+/* PRESELECTED(inside): the mask of a LOAD_*_IF whose index is already the safe one wherever `inside`
+ * fails (the chunked sampling loops of ssao.cl and ibao.cl select it while they find the texels).  One
+ * lane reads only where inside, as the traces record; lane vectors read every lane, so that the
+ * load's own select folds away: kept, it made SSAO's chunked loop no faster than the plain one on a
+ * Zen 5 CPU, where without it the loop ran 1.4x faster (docs/PERFORMANCE.md, "Addresses first"). */
+#if LANES == 1
+#define PRESELECTED(inside) (inside)
+#else
+#define PRESELECTED(inside) ((vint)-1)
+#endif
+
 /* With IBAO_TRACE each work-item writes the texel of every fetch it makes to the slot of
  * the fetch's instruction: slot k of work-item `item` is word item * TRACE_STRIDE + k of
  * `trace`, the same instruction in every work-item -- what a GPU issues as one request

@@ -492,7 +492,7 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
                 const surfel s_q = tile[inside ? (qy - tile_y0) * TILE_W + (qx - tile_x0) : 0];
                 SURFEL_FIELDS(s_q, d_q, a_q);
             } else {
-                LOAD_SURFEL_IF(inside, BUF_MIP(level), surfels, texel_k.index, l.index, lx, ly, d_q, a_q);
+                LOAD_SURFEL_IF(PRESELECTED(inside), BUF_MIP(level), surfels, texel_k.index, l.index, lx, ly, d_q, a_q);
                 TRACE_FETCH_AT(2 + TILE_LOADS + k, inside, BUF_MIP(level), lx, ly);
             }
 #elif IBAO_LOCAL_TILE
@@ -504,7 +504,7 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
 #else
             const vint q_index = texel_k.index;
             vfloat d_q, a_q;
-            LOAD_SURFEL_IF(inside, BUF_MIP(level), surfels, q_index, l.index, lx, ly, d_q, a_q);
+            LOAD_SURFEL_IF(PRESELECTED(inside), BUF_MIP(level), surfels, q_index, l.index, lx, ly, d_q, a_q);
             TRACE_FETCH_AT(2 + k, inside, BUF_MIP(level), lx, ly);
 #endif
             const vint use = inside & (d_q > 0.0f);

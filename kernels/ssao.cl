@@ -37,16 +37,6 @@
 /* Samples that steps 2-3 place and project before step 4 reads their texels (see the sampling loop below). */
 #define SAMPLE_CHUNK 8
 
-/* A sample as step 3 leaves it. */
-typedef struct {
-    vfloat depth;   /* the sample point's view depth */
-    vint inside;    /* in front of the camera, projected into the image, from a surface pixel */
-    vint index;     /* its nearest texel; p's own where not inside */
-#if LANES == 1      /* for the traces */
-    vint sx, sy;    /* that texel's column and row (0 where not inside) */
-#endif
-} sample_texel;
-
 __kernel void ssao(__global const float *depth,      /* linear view depth, `pitch` per row */
                    __global const uint *normals,     /* octahedral view-space normals */
                    __global float *ao,               /* out: raw (noisy) accessibility */
@@ -96,39 +86,47 @@ __kernel void ssao(__global const float *depth,      /* linear view depth, `pitc
      * (docs/PERFORMANCE.md, "Addresses first"; IBAO's loop does the same). Each sample's operations are
      * the same, in the same order: the same bits. */
     for (int k0 = 0; k0 < NS; k0 += SAMPLE_CHUNK) {
-        sample_texel texels[SAMPLE_CHUNK];
-        for (int c = 0; c < SAMPLE_CHUNK && k0 + c < NS; ++c) {
+        vfloat sample_depths[SAMPLE_CHUNK];
+        vint insides[SAMPLE_CHUNK], indices[SAMPLE_CHUNK];
+#if LANES == 1
+        vint columns[SAMPLE_CHUNK], rows[SAMPLE_CHUNK]; /* for the traces */
+#endif
+        for (int c = 0; c < SAMPLE_CHUNK; ++c) {
             const int k = k0 + c;
+            if (k >= NS)
+                break;
             const float kx = radius * kernel3[3 * k], ky = radius * kernel3[3 * k + 1],
                         kz = radius * kernel3[3 * k + 2];
             const vec3 sample = make_vec3(p.x + (kx * t.x + ky * bt.x + kz * n.x),
                                           p.y + (kx * t.y + ky * bt.y + kz * n.y),
                                           p.z + (kx * t.z + ky * bt.z + kz * n.z));
-            /* Step 3: project; the nearest texel. */
+            /* Step 3: project; the nearest texel (p's own where the sample is not inside). */
+            const vfloat sample_depth = -sample.z;
             vfloat su, sv;
             project(cam, sample, &su, &sv);
-            sample_texel *const found = &texels[c];
-            found->depth = -sample.z;
-            found->inside = surf & (found->depth > 0.0f) & (su >= 0.0f) & (su < (float)width) &
-                            (sv >= 0.0f) & (sv < (float)height);
-            const vint sx = v_int(v_floor(v_select(found->inside, su, (vfloat)0.0f)));
-            const vint sy = v_int(v_floor(v_select(found->inside, sv, (vfloat)0.0f)));
-            found->index = v_select(found->inside, sy * pitch + sx, l.index);
+            const vint inside = surf & (sample_depth > 0.0f) & (su >= 0.0f) & (su < (float)width) &
+                                (sv >= 0.0f) & (sv < (float)height);
+            const vint sx = v_int(v_floor(v_select(inside, su, (vfloat)0.0f)));
+            const vint sy = v_int(v_floor(v_select(inside, sv, (vfloat)0.0f)));
+            sample_depths[c] = sample_depth;
+            insides[c] = inside;
+            indices[c] = v_select(inside, sy * pitch + sx, l.index);
 #if LANES == 1
-            found->sx = sx;
-            found->sy = sy;
+            columns[c] = sx;
+            rows[c] = sy;
 #endif
         }
-        for (int c = 0; c < SAMPLE_CHUNK && k0 + c < NS; ++c) {
+        for (int c = 0; c < SAMPLE_CHUNK; ++c) {
             const int k = k0 + c;
-            const sample_texel found = texels[c];
-            const vfloat sample_depth = found.depth;
-            const vint inside = found.inside;
+            if (k >= NS)
+                break;
+            const vfloat sample_depth = sample_depths[c];
+            const vint inside = insides[c];
 #if LANES == 1
-            const vint sx = found.sx, sy = found.sy;
+            const vint sx = columns[c], sy = rows[c];
 #endif
             /* Step 4: read it. */
-            const vfloat d_s = LOAD_F_IF(inside, BUF_DEPTH, depth, found.index, l.index, sx, sy);
+            const vfloat d_s = LOAD_F_IF(PRESELECTED(inside), BUF_DEPTH, depth, indices[c], l.index, sx, sy);
             TRACE_FETCH_AT(2 + k, inside, BUF_DEPTH, sx, sy);
             /* Step 5: the 1-D occlusion function of the depth difference. */
 #if IBAO_ORTHO
