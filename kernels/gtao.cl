@@ -331,8 +331,12 @@ __kernel void AO_KERNEL(__global const float *depth,        /* linear view depth
 #else
         vfloat horizon_plus = 0.0f, horizon_minus = 0.0f; /* sin e of the highest sample per side */
 #endif
+        /* Step 3 for the whole slice first: every texel of its steps, both sides, is found before any is
+         * read, so that the reads overlap (docs/PERFORMANCE.md, "Addresses first"); the same operations
+         * per sample, in the same order: the same bits. */
+        vint columns[2 * NSTEPS], rows[2 * NSTEPS], insides[2 * NSTEPS], indices[2 * NSTEPS];
         for (int t = 0; t < NSTEPS; ++t) {
-            /* Step 3: the texel offset of step t, read on both sides. */
+            /* The texel offset of step t, read on both sides. */
             const vfloat u = ((float)t + jitter) * INV_NSTEPS;
             const vfloat s = min_s + span * (u * u);
             const vint ox = texel_offset(s * step_x), oy = texel_offset(s * step_y);
@@ -341,7 +345,17 @@ __kernel void AO_KERNEL(__global const float *depth,        /* linear view depth
                 const int sign = 1 - 2 * side;
                 const vint qx = l.j + sign * ox, qy = l.i + sign * oy;
                 const vint inside = surf & moved & (qx >= 0) & (qx < width) & (qy >= 0) & (qy < height);
-                const vfloat d_q = LOAD_F_IF(inside, BUF_DEPTH, depth, qy * pitch + qx, l.index, qx, qy);
+                columns[2 * t + side] = qx;
+                rows[2 * t + side] = qy;
+                insides[2 * t + side] = inside;
+                indices[2 * t + side] = v_select(inside, qy * pitch + qx, l.index);
+            }
+        }
+        for (int t = 0; t < NSTEPS; ++t) {
+            for (int side = 0; side < 2; ++side) {
+                const vint qx = columns[2 * t + side], qy = rows[2 * t + side], inside = insides[2 * t + side];
+                const vfloat d_q = LOAD_F_IF(PRESELECTED(inside), BUF_DEPTH, depth, indices[2 * t + side], l.index,
+                                             qx, qy);
                 TRACE_FETCH_AT(2 + 2 * (k * NSTEPS + t) + side, inside, BUF_DEPTH, qx, qy);
                 const vint use = inside & HAS_SURFACE(d_q);
                 const vec3 q = unproject(cam, v_float(qx) + 0.5f, v_float(qy) + 0.5f, d_q);
