@@ -319,18 +319,6 @@ __kernel void ibao_surfel_mip(__global surfel *chain, const int src_base, const 
 /* Samples whose texels step 1 finds before step 2 reads them (see the sampling loop below). */
 #define SAMPLE_CHUNK 8
 
-/* A sample's texel as step 1 finds it. */
-typedef struct {
-    vint inside;               /* the sample counts: a surface pixel, q in the image, not p's own texel */
-    vint index;                /* q's texel in `surfels` (with the chain: on q's level); p's own where not inside */
-    vfloat centre_x, centre_y; /* the texel's centre, pixels */
-#if LANES == 1                 /* for the local tile and the traces */
-    vint qx, qy;               /* q's pixel */
-    vint lx, ly;               /* q's texel on its level (the pixel without the chain) */
-    vint level;                /* q's level of the chain (0 without it) */
-#endif
-} sample_texel;
-
 __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, area per pixel), `pitch` per row */
                    __global const uint *normals,   /* octahedral view-space normals */
                    __global float *ao,             /* out: ambient accessibility (interleaved: open^(1/8)) */
@@ -414,7 +402,16 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
      * address arithmetic (docs/PERFORMANCE.md, "Addresses first"). Each sample's operations are the
      * same, in the same order: the same bits. */
     for (int k0 = 0; k0 < NS; k0 += SAMPLE_CHUNK) {
-        sample_texel texels[SAMPLE_CHUNK];
+        /* Per sample of the chunk: whether it counts (a surface pixel, q in the image, not p's own texel),
+         * its texel in `surfels` (with the chain: on q's level; p's own where it does not count) and the
+         * texel's centre in pixels; with one lane also q's pixel, its texel on its level and the level
+         * (for the local tile and the traces). */
+        vint insides[SAMPLE_CHUNK], indices[SAMPLE_CHUNK];
+        vfloat centres_x[SAMPLE_CHUNK], centres_y[SAMPLE_CHUNK];
+#if LANES == 1
+        vint columns[SAMPLE_CHUNK], rows[SAMPLE_CHUNK], level_columns[SAMPLE_CHUNK], level_rows[SAMPLE_CHUNK],
+            levels[SAMPLE_CHUNK];
+#endif
         for (int c = 0; c < SAMPLE_CHUNK && k0 + c < NS; ++c) {
             const int k = k0 + c;
 #if IBAO_INTERLEAVED && LANES == 1
@@ -459,31 +456,29 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
             const vint inside = surf & (qx >= 0) & (qx < width) & (qy >= 0) & (qy < height) &
                                 ((lx != own_x) | (ly != own_y));
             /* Sample k's texel for step 2 (its centre as step 2 reads it: the same operations, the same bits). */
-            sample_texel *const found = &texels[c];
-            found->inside = inside;
+            insides[c] = inside;
 #if IBAO_MIP_LEVELS
-            found->index = v_select(inside, level_index, l.index);
-            found->centre_x = (v_float(lx) + 0.5f) * texel;
-            found->centre_y = (v_float(ly) + 0.5f) * texel;
+            indices[c] = v_select(inside, level_index, l.index);
+            centres_x[c] = (v_float(lx) + 0.5f) * texel;
+            centres_y[c] = (v_float(ly) + 0.5f) * texel;
 #else
-            found->index = v_select(inside, qy * pitch + qx, l.index);
-            found->centre_x = qxf + 0.5f;
-            found->centre_y = qyf + 0.5f;
+            indices[c] = v_select(inside, qy * pitch + qx, l.index);
+            centres_x[c] = qxf + 0.5f;
+            centres_y[c] = qyf + 0.5f;
 #endif
 #if LANES == 1
-            found->qx = qx;
-            found->qy = qy;
-            found->lx = lx;
-            found->ly = ly;
-            found->level = level;
+            columns[c] = qx;
+            rows[c] = qy;
+            level_columns[c] = lx;
+            level_rows[c] = ly;
+            levels[c] = level;
 #endif
         }
         for (int c = 0; c < SAMPLE_CHUNK && k0 + c < NS; ++c) {
             const int k = k0 + c;
-            const sample_texel texel_k = texels[c];
-            const vint inside = texel_k.inside;
+            const vint inside = insides[c];
 #if LANES == 1
-            const vint qx = texel_k.qx, qy = texel_k.qy, lx = texel_k.lx, ly = texel_k.ly, level = texel_k.level;
+            const vint qx = columns[c], qy = rows[c], lx = level_columns[c], ly = level_rows[c], level = levels[c];
 #endif
 #if IBAO_LOCAL_TILE && IBAO_MIP_LEVELS
             /* Level 0 lies within max_radius_px + 1 < apron of p, in the tile; coarser levels are global. */
@@ -492,7 +487,7 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
                 const surfel s_q = tile[inside ? (qy - tile_y0) * TILE_W + (qx - tile_x0) : 0];
                 SURFEL_FIELDS(s_q, d_q, a_q);
             } else {
-                LOAD_SURFEL_IF(PRESELECTED(inside), BUF_MIP(level), surfels, texel_k.index, l.index, lx, ly, d_q, a_q);
+                LOAD_SURFEL_IF(PRESELECTED(inside), BUF_MIP(level), surfels, indices[c], l.index, lx, ly, d_q, a_q);
                 TRACE_FETCH_AT(2 + TILE_LOADS + k, inside, BUF_MIP(level), lx, ly);
             }
 #elif IBAO_LOCAL_TILE
@@ -502,7 +497,7 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
             vfloat d_q, a_q;
             SURFEL_FIELDS(s_q, d_q, a_q);
 #else
-            const vint q_index = texel_k.index;
+            const vint q_index = indices[c];
             vfloat d_q, a_q;
             LOAD_SURFEL_IF(PRESELECTED(inside), BUF_MIP(level), surfels, q_index, l.index, lx, ly, d_q, a_q);
             TRACE_FETCH_AT(2 + k, inside, BUF_MIP(level), lx, ly);
@@ -516,7 +511,7 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
 
             /* Step 2: the surfel of sample q at its texel's centre (lanes that do not use q compute
              * values that the final select discards, NaN included). */
-            const vec3 q = unproject(cam, texel_k.centre_x, texel_k.centre_y, d_q);
+            const vec3 q = unproject(cam, centres_x[c], centres_y[c], d_q);
 
             /* Step 3: the form factor of the surfel as seen from p, with one
              * division for it and for 1/|v| (A/pi = share_k * a_q):
