@@ -106,6 +106,13 @@
  * (golden-ratio steps: consecutive slices sample other radii). */
 #define GOLDEN_F 0.61803398874989484820f
 #define INV_NSTEPS (1.0f / (float)NSTEPS)
+/* Steps of a slice whose texels step 3 finds before it reads any (see the slice loop): the whole slice for
+ * lane vectors, one step at a time for one lane (SAMPLE_CHUNK, common.h). */
+#if LANES == 1
+#define STEP_CHUNK 1
+#else
+#define STEP_CHUNK NSTEPS
+#endif
 
 /* Sectors of one slice's hemisphere (VBAO): the bits of one uint. */
 #define SECTORS 32
@@ -331,64 +338,67 @@ __kernel void AO_KERNEL(__global const float *depth,        /* linear view depth
 #else
         vfloat horizon_plus = 0.0f, horizon_minus = 0.0f; /* sin e of the highest sample per side */
 #endif
-        /* Step 3 for the whole slice first: every texel of its steps, both sides, is found before any is
-         * read, so that the reads overlap (docs/PERFORMANCE.md, "Addresses first"); the same operations
-         * per sample, in the same order: the same bits. */
-        vint columns[2 * NSTEPS], rows[2 * NSTEPS], insides[2 * NSTEPS], indices[2 * NSTEPS];
-        for (int t = 0; t < NSTEPS; ++t) {
-            /* The texel offset of step t, read on both sides. */
-            const vfloat u = ((float)t + jitter) * INV_NSTEPS;
-            const vfloat s = min_s + span * (u * u);
-            const vint ox = texel_offset(s * step_x), oy = texel_offset(s * step_y);
-            const vint moved = (ox != 0) | (oy != 0);
-            for (int side = 0; side < 2; ++side) {
-                const int sign = 1 - 2 * side;
-                const vint qx = l.j + sign * ox, qy = l.i + sign * oy;
-                const vint inside = surf & moved & (qx >= 0) & (qx < width) & (qy >= 0) & (qy < height);
-                columns[2 * t + side] = qx;
-                rows[2 * t + side] = qy;
-                insides[2 * t + side] = inside;
-                indices[2 * t + side] = v_select(inside, qy * pitch + qx, l.index);
+        /* Step 3 in chunks of STEP_CHUNK steps (lane vectors: the whole slice): every texel of a chunk,
+         * both sides, is found before any is read, so that the reads overlap (docs/PERFORMANCE.md,
+         * "Addresses first"; one lane takes a step at a time, as SAMPLE_CHUNK does, common.h); the same
+         * operations per sample, in the same order: the same bits. */
+        for (int t0 = 0; t0 < NSTEPS; t0 += STEP_CHUNK) {
+            vint columns[2 * STEP_CHUNK], rows[2 * STEP_CHUNK], insides[2 * STEP_CHUNK], indices[2 * STEP_CHUNK];
+            for (int t = t0; t < t0 + STEP_CHUNK; ++t) {
+                /* The texel offset of step t, read on both sides. */
+                const vfloat u = ((float)t + jitter) * INV_NSTEPS;
+                const vfloat s = min_s + span * (u * u);
+                const vint ox = texel_offset(s * step_x), oy = texel_offset(s * step_y);
+                const vint moved = (ox != 0) | (oy != 0);
+                for (int side = 0; side < 2; ++side) {
+                    const int sign = 1 - 2 * side;
+                    const vint qx = l.j + sign * ox, qy = l.i + sign * oy;
+                    const vint inside = surf & moved & (qx >= 0) & (qx < width) & (qy >= 0) & (qy < height);
+                    columns[2 * (t - t0) + side] = qx;
+                    rows[2 * (t - t0) + side] = qy;
+                    insides[2 * (t - t0) + side] = inside;
+                    indices[2 * (t - t0) + side] = v_select(inside, qy * pitch + qx, l.index);
+                }
             }
-        }
-        for (int t = 0; t < NSTEPS; ++t) {
-            for (int side = 0; side < 2; ++side) {
-                const vint qx = columns[2 * t + side], qy = rows[2 * t + side], inside = insides[2 * t + side];
-                const vfloat d_q = LOAD_F_IF(PRESELECTED(inside), BUF_DEPTH, depth, indices[2 * t + side], l.index,
-                                             qx, qy);
-                TRACE_FETCH_AT(2 + 2 * (k * NSTEPS + t) + side, inside, BUF_DEPTH, qx, qy);
-                const vint use = inside & HAS_SURFACE(d_q);
-                const vec3 q = unproject(cam, v_float(qx) + 0.5f, v_float(qy) + 0.5f, d_q);
-                const vec3 delta = v3_sub(q, p);
-                const vfloat dist2 = v3_dot(delta, delta);
-                const vfloat dist = v_sqrt(dist2);
-                const vfloat height_n = v3_dot(delta, n);
-                /* Step 4 (lanes that do not use the sample: elevation 0, NaN included). */
-                const vfloat sin_e = v_select(use, height_n * inv_len / dist, (vfloat)0.0f);
+            for (int t = t0; t < t0 + STEP_CHUNK; ++t) {
+                for (int side = 0; side < 2; ++side) {
+                    const int slot = 2 * (t - t0) + side;
+                    const vint qx = columns[slot], qy = rows[slot], inside = insides[slot];
+                    const vfloat d_q = LOAD_F_IF(PRESELECTED(inside), BUF_DEPTH, depth, indices[slot], l.index, qx, qy);
+                    TRACE_FETCH_AT(2 + 2 * (k * NSTEPS + t) + side, inside, BUF_DEPTH, qx, qy);
+                    const vint use = inside & HAS_SURFACE(d_q);
+                    const vec3 q = unproject(cam, v_float(qx) + 0.5f, v_float(qy) + 0.5f, d_q);
+                    const vec3 delta = v3_sub(q, p);
+                    const vfloat dist2 = v3_dot(delta, delta);
+                    const vfloat dist = v_sqrt(dist2);
+                    const vfloat height_n = v3_dot(delta, n);
+                    /* Step 4 (lanes that do not use the sample: elevation 0, NaN included). */
+                    const vfloat sin_e = v_select(use, height_n * inv_len / dist, (vfloat)0.0f);
 #if VBAO
-                /* Step 5': the sectors between the front and the back point. */
-                const vfloat along = ALONG_VIEW(delta);
-                const vfloat back2 = v_max(dist2 + thickness * (thickness - 2.0f * along), (vfloat)MIN_DIST2);
-                /* Clamped before the fade: a back point at the pixel may overflow it. */
-                const vfloat back_e = (height_n - thickness * n_view) * inv_len / v_sqrt(back2);
-                const vfloat sin_b = v_select(use, v_min(v_max(back_e, (vfloat)-1.0f), (vfloat)1.0f), (vfloat)0.0f);
-                const vfloat w = v_select(use, v_sat(dist * falloff_mul + falloff_add), (vfloat)0.0f);
-                const vfloat gamma_s = side ? -gamma : gamma;
-                const vfloat sin_gs = side ? -sin_g : sin_g;
-                const float sgn = side ? -1.0f : 1.0f;
-                const vfloat x_front = slice_coordinate(v_sat(w * sin_e), sgn, gamma_s, cos_g, sin_gs, low_half,
-                                                        inv_whole);
-                const vfloat x_back = slice_coordinate(v_sat(w * sin_b), sgn, gamma_s, cos_g, sin_gs, low_half,
-                                                       inv_whole);
-                bits = bits | sector_mask(v_min(x_front, x_back), v_max(x_front, x_back));
+                    /* Step 5': the sectors between the front and the back point. */
+                    const vfloat along = ALONG_VIEW(delta);
+                    const vfloat back2 = v_max(dist2 + thickness * (thickness - 2.0f * along), (vfloat)MIN_DIST2);
+                    /* Clamped before the fade: a back point at the pixel may overflow it. */
+                    const vfloat back_e = (height_n - thickness * n_view) * inv_len / v_sqrt(back2);
+                    const vfloat sin_b = v_select(use, v_min(v_max(back_e, (vfloat)-1.0f), (vfloat)1.0f), (vfloat)0.0f);
+                    const vfloat w = v_select(use, v_sat(dist * falloff_mul + falloff_add), (vfloat)0.0f);
+                    const vfloat gamma_s = side ? -gamma : gamma;
+                    const vfloat sin_gs = side ? -sin_g : sin_g;
+                    const float sgn = side ? -1.0f : 1.0f;
+                    const vfloat x_front = slice_coordinate(v_sat(w * sin_e), sgn, gamma_s, cos_g, sin_gs, low_half,
+                                                            inv_whole);
+                    const vfloat x_back = slice_coordinate(v_sat(w * sin_b), sgn, gamma_s, cos_g, sin_gs, low_half,
+                                                           inv_whole);
+                    bits = bits | sector_mask(v_min(x_front, x_back), v_max(x_front, x_back));
 #else
-                const vfloat w = v_select(use, v_sat(dist * falloff_mul + falloff_add), (vfloat)0.0f);
-                /* Step 5: the horizon, each sample faded toward the tangent plane. */
-                if (side)
-                    horizon_minus = v_max(horizon_minus, w * sin_e);
-                else
-                    horizon_plus = v_max(horizon_plus, w * sin_e);
+                    const vfloat w = v_select(use, v_sat(dist * falloff_mul + falloff_add), (vfloat)0.0f);
+                    /* Step 5: the horizon, each sample faded toward the tangent plane. */
+                    if (side)
+                        horizon_minus = v_max(horizon_minus, w * sin_e);
+                    else
+                        horizon_plus = v_max(horizon_plus, w * sin_e);
 #endif
+                }
             }
         }
 #if VBAO

@@ -316,9 +316,6 @@ __kernel void ibao_surfel_mip(__global surfel *chain, const int src_base, const 
     }
 }
 
-/* Samples whose texels step 1 finds before step 2 reads them (see the sampling loop below). */
-#define SAMPLE_CHUNK 8
-
 __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, area per pixel), `pitch` per row */
                    __global const uint *normals,   /* octahedral view-space normals */
                    __global float *ao,             /* out: ambient accessibility (interleaved: open^(1/8)) */

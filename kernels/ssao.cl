@@ -34,9 +34,6 @@
  * seen exactly edge-on gets an unbounded bias, that is, no self-occlusion. */
 #define MIN_PLANE_TERM 1e-12f
 
-/* Samples that steps 2-3 place and project before step 4 reads their texels (see the sampling loop below). */
-#define SAMPLE_CHUNK 8
-
 __kernel void ssao(__global const float *depth,      /* linear view depth, `pitch` per row */
                    __global const uint *normals,     /* octahedral view-space normals */
                    __global float *ao,               /* out: raw (noisy) accessibility */
