@@ -20,20 +20,9 @@ import numpy as np
 from ibao_cl import methods, scenes
 from ibao_cl.frame import upload_frame
 from ibao_cl.gbuffer import render_gbuffer
-from ibao_cl.runtime import Runtime
+from _variants import build_with, span_ms, time_interleaved
 
 METHODS = ("ssao-raw", "ssao", "hbao", "gtao", "vbao", "ibao")
-
-
-def _with_builtins(rt: Runtime, value: int) -> None:
-    """Make ``rt`` build and look up every program with ``IBAO_POCL_BUILTINS=value`` (this object only).
-
-    A pipeline looks its kernels up at every launch, so the switch must be set before each call of a
-    variant's pipeline, not only while it is built: timed with the class's options restored, every
-    variant would run the default build.
-    """
-    build_options = Runtime.build_options.__get__(rt)
-    rt.build_options = lambda defines: build_options({**defines, "IBAO_POCL_BUILTINS": value})
 
 
 def main(argv=None) -> int:
@@ -45,27 +34,24 @@ def main(argv=None) -> int:
     gb = render_gbuffer(nave.mesh, camera, nave.pose)
     frame = upload_frame(gb.depth, camera, gb.normals, device="pocl", tag="gathers")
     rt = frame.runtime
-    runs = {}
+    runs, outs = {}, {}
     for value in (0, 1):
-        _with_builtins(rt, value)
+        def switch(value=value):
+            build_with(rt, {"IBAO_POCL_BUILTINS": value})
+        switch()
         for name in METHODS:
-            out = rt.buffer(f"gathers:{name}:{value}", frame.shape.padded_pixels * 4)
-            enqueue = methods.method(name).pipeline(frame, {"radius": nave.radius, "samples": 16}, out)
+            outs[name, value] = rt.buffer(f"gathers:{name}:{value}", frame.shape.padded_pixels * 4)
+            enqueue = methods.method(name).pipeline(frame, {"radius": nave.radius, "samples": 16}, outs[name, value])
             enqueue()[-1].wait()  # builds this variant's programs, first touches
-            runs[name, value] = (enqueue, out)
-    times = {key: [] for key in runs}
-    for _ in range(args.rounds):
-        for key, (enqueue, _) in runs.items():
-            _with_builtins(rt, key[1])
-            events = enqueue()
-            events[-1].wait()
-            times[key].append((events[-1].profile.end - events[0].profile.start) * 1e-6)
-    del rt.build_options
+            runs[name, value] = (switch, enqueue)
+    rounds = time_interleaved(runs, args.rounds)
+    build_with(rt)
+    times = {key: [span_ms(r) for r in per_run] for key, per_run in rounds.items()}
     print(f"{rt.info.label}; nave 1280x720, 16 samples; medians of {args.rounds} interleaved rounds")
     print("| method | per-lane loads, ms | hardware gathers, ms | × | same bits |\n|---|---:|---:|---:|---|")
     for name in METHODS:
         lane, hardware = (float(np.median(times[name, v])) for v in (0, 1))
-        same = np.array_equal(*(rt.download_image(runs[name, v][1], frame.shape) for v in (0, 1)))
+        same = np.array_equal(*(rt.download_image(outs[name, v], frame.shape) for v in (0, 1)))
         print(f"| {name} | {lane:.2f} | {hardware:.2f} | {lane / hardware:.2f} | {same} |")
     return 0
 

@@ -25,7 +25,7 @@ import ibao_cl.runtime as runtime
 from ibao_cl import methods, scenes
 from ibao_cl.frame import upload_frame
 from ibao_cl.gbuffer import render_gbuffer
-from ibao_cl.runtime import Runtime
+from _variants import build_with, pass_ms, time_interleaved
 
 VARIANTS = ("now", "then")
 
@@ -50,14 +50,6 @@ def _two_sources(commit: str, files: list[str]):
     return kernel_source
 
 
-def _build_variant(rt: Runtime, variant: str) -> None:
-    """Make ``rt`` build and look up its programs as ``variant`` (set before each call of a pipeline,
-    which looks its kernels up at every launch)."""
-    build_options = Runtime.build_options.__get__(rt)
-    rt.build_options = (lambda defines: build_options({**defines, "STUDY_THEN": 1})) if variant == "then" \
-        else build_options
-
-
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("commit")
@@ -74,29 +66,25 @@ def main(argv=None) -> int:
     rt = frame.runtime
     keywords = {"radius": nave.radius, "samples": 16}
     names = args.methods.split(",")
-    runs = {}
+    runs, outs = {}, {}
     for name in names:
         for variant in VARIANTS:
-            _build_variant(rt, variant)
-            out = rt.buffer(f"kernel-ab:{name}:{variant}", frame.shape.padded_pixels * 4)
-            enqueue = methods.method(name).pipeline(frame, keywords, out)
+            def switch(variant=variant):
+                build_with(rt, {"STUDY_THEN": 1} if variant == "then" else None)
+            switch()
+            outs[name, variant] = rt.buffer(f"kernel-ab:{name}:{variant}", frame.shape.padded_pixels * 4)
+            enqueue = methods.method(name).pipeline(frame, keywords, outs[name, variant])
             enqueue()[-1].wait()  # builds, first touches
-            runs[name, variant] = (enqueue, out)
-    times = {key: [] for key in runs}
-    for _ in range(args.rounds):
-        for key, (enqueue, _) in runs.items():
-            _build_variant(rt, key[1])
-            events = enqueue()
-            events[-1].wait()
-            times[key].append([(e.profile.end - e.profile.start) * 1e-6 for e in events])
-    del rt.build_options
+            runs[name, variant] = (switch, enqueue)
+    times = time_interleaved(runs, args.rounds)
+    build_with(rt)
     print(f"{rt.info.label}; nave 1280x720, 16 samples; {args.files} at {args.commit} ('then') against the "
           f"checkout ('now'); medians of {args.rounds} interleaved rounds, ms")
     print("| method | passes now | passes then | all now | all then | then / now | same bits |")
     print("|---|---|---|---:|---:|---:|---|")
     for name in names:
-        now, then = (np.median(np.array(times[name, v]), axis=0) for v in VARIANTS)
-        same = np.array_equal(*(rt.download_image(runs[name, v][1], frame.shape) for v in VARIANTS))
+        now, then = (np.median([pass_ms(r) for r in times[name, v]], axis=0) for v in VARIANTS)
+        same = np.array_equal(*(rt.download_image(outs[name, v], frame.shape) for v in VARIANTS))
         print(f"| {name} | {' '.join(f'{t:.2f}' for t in now)} | {' '.join(f'{t:.2f}' for t in then)} | "
               f"{now.sum():.2f} | {then.sum():.2f} | {then.sum() / now.sum():.2f} | {same} |")
     return 0

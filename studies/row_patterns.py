@@ -93,6 +93,7 @@ def time_passes(rounds: int) -> None:
     from ibao_cl import methods, scenes
     from ibao_cl.frame import upload_frame
     from ibao_cl.gbuffer import render_gbuffer
+    from _variants import pass_ms, time_interleaved
 
     install()
     nave = scenes.builtin("nave")
@@ -100,26 +101,21 @@ def time_passes(rounds: int) -> None:
     gb = render_gbuffer(nave.mesh, camera, nave.pose)
     frame = upload_frame(gb.depth, camera, gb.normals, tag="row-patterns")
     keywords = {"radius": nave.radius, "samples": 16}
-    runs = []
+    runs = {}
     for label, name, rows in (("IBAO, the package's", "ibao", False), ("IBAO, patterns over rows", "ibao", True),
                               ("SSAO + bilateral", "ssao", False)):
-        STATE["rows"] = rows
+        def switch(rows=rows):
+            STATE["rows"] = rows
+        switch()
         out = frame.runtime.buffer(f"row-patterns:{len(runs)}", frame.shape.padded_pixels * 4)
         enqueue = methods.method(name).pipeline(frame, keywords, out)
-        events = enqueue()
-        events[-1].wait()  # builds, first touches
-        runs.append((label, rows, len(events), enqueue))
-    times = [[] for _ in runs]
-    for _ in range(rounds):
-        for per_run, (_, rows, _, enqueue) in zip(times, runs):
-            STATE["rows"] = rows
-            events = enqueue()
-            events[-1].wait()
-            per_run.append([(e.profile.end - e.profile.start) * 1e-6 for e in events])
+        enqueue()[-1].wait()  # builds, first touches
+        runs[label] = (switch, enqueue)
+    times = time_interleaved(runs, rounds)
     STATE["rows"] = False
     print(f"{frame.runtime.info.label}; nave 1280x720, 16 samples; medians of {rounds} interleaved rounds, ms")
-    for (label, _, _, _), per_run in zip(runs, times):
-        medians = np.median(np.array(per_run), axis=0)
+    for label, per_run in times.items():
+        medians = np.median([pass_ms(r) for r in per_run], axis=0)
         print(f"{label}: all passes {medians.sum():.2f} ({' '.join(f'{m:.2f}' for m in medians)})")
 
 

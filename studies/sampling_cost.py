@@ -31,20 +31,20 @@ import ibao_cl.runtime as runtime
 from ibao_cl import methods, scenes
 from ibao_cl.frame import upload_frame
 from ibao_cl.gbuffer import render_gbuffer
-from ibao_cl.runtime import Runtime
+from _variants import build_with, pass_ms, time_interleaved
 
 VARIANTS = ("as built", "own texel", "no fetch")
 #: Per kernel file: the fetch line as the package has it, then its replacement for variants 1 and 2.
 FETCHES = {
     "ibao.cl": (
-        "LOAD_SURFEL_IF(inside, BUF_MIP(level), surfels, q_index, l.index, lx, ly, d_q, a_q);",
-        "LOAD_SURFEL_IF(inside, BUF_MIP(level), surfels, l.index, l.index, lx, ly, d_q, a_q);",
+        "LOAD_SURFEL_IF(PRESELECTED(inside), BUF_MIP(level), surfels, q_index, l.index, lx, ly, d_q, a_q);",
+        "LOAD_SURFEL_IF(PRESELECTED(inside), BUF_MIP(level), surfels, l.index, l.index, lx, ly, d_q, a_q);",
         "{ const vuint word_ = (vuint)0x3f800080u; d_q = packed_depth(word_); "
         "a_q = unit_footprint(d_q) * packed_tilt(word_); }",
     ),
     "ssao.cl": (
-        "const vfloat d_s = LOAD_F_IF(inside, BUF_DEPTH, depth, sy * pitch + sx, l.index, sx, sy);",
-        "const vfloat d_s = LOAD_F_IF(inside, BUF_DEPTH, depth, l.index, l.index, sx, sy);",
+        "const vfloat d_s = LOAD_F_IF(PRESELECTED(inside), BUF_DEPTH, depth, indices[c], l.index, sx, sy);",
+        "const vfloat d_s = LOAD_F_IF(PRESELECTED(inside), BUF_DEPTH, depth, l.index, l.index, sx, sy);",
         "const vfloat d_s = (vfloat)1.0f;",
     ),
 }
@@ -67,13 +67,6 @@ def _edited_source(original):
     return kernel_source
 
 
-def _build_variant(rt: Runtime, variant: int) -> None:
-    """Make ``rt`` build and look up its programs as ``variant`` (a pipeline looks its kernels up at every
-    launch, so this is set before each call of a variant's pipeline)."""
-    build_options = Runtime.build_options.__get__(rt)
-    rt.build_options = lambda defines: build_options({**defines, "STUDY_FETCH": variant})
-
-
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rounds", type=int, default=15)
@@ -86,30 +79,27 @@ def main(argv=None) -> int:
     frame = upload_frame(gb.depth, camera, gb.normals, device=args.device, tag="sampling-cost")
     rt = frame.runtime
     keywords = {"radius": nave.radius, "samples": 16}
-    runs = {}
+    runs, sampling_pass = {}, {}
     for name in METHODS:
         passes = [k + (f"-{extra['mip_level']}" if extra else "") for k, extra in methods.method(name).passes_of(keywords)]
+        sampling = passes.index(name if name == "ibao" else "ssao-raw")
         for variant in range(len(VARIANTS)):
-            _build_variant(rt, variant)
+            def switch(variant=variant):
+                build_with(rt, {"STUDY_FETCH": variant})
+            switch()
             out = rt.buffer(f"sampling-cost:{name}:{variant}", frame.shape.padded_pixels * 4)
             enqueue = methods.method(name).pipeline(frame, keywords, out)
             enqueue()[-1].wait()  # builds, first touches
-            runs[name, variant] = (passes, enqueue)
-    times = {key: [] for key in runs}
-    for _ in range(args.rounds):
-        for key, (_, enqueue) in runs.items():
-            _build_variant(rt, key[1])
-            events = enqueue()
-            events[-1].wait()
-            times[key].append([(e.profile.end - e.profile.start) * 1e-6 for e in events])
-    del rt.build_options
+            runs[name, variant] = (switch, enqueue)
+            sampling_pass[name] = sampling
+    times = time_interleaved(runs, args.rounds)
+    build_with(rt)
     print(f"{rt.info.label}; nave 1280x720, 16 samples; medians of {args.rounds} interleaved rounds, ms")
     print("| method | sampling pass: as built | own texel | no fetch | scattered addresses | the gather itself |")
     print("|---|---:|---:|---:|---:|---:|")
     for name in METHODS:
-        passes = runs[name, 0][0]
-        sampling = passes.index(name if name == "ibao" else "ssao-raw")
-        built, own, none = (float(np.median(np.array(times[name, v]), axis=0)[sampling]) for v in range(3))
+        built, own, none = (float(np.median([pass_ms(r)[sampling_pass[name]] for r in times[name, v]]))
+                            for v in range(3))
         print(f"| {name} | {built:.2f} | {own:.2f} | {none:.2f} | {built - own:.2f} ({(built - own) / built:.0%}) "
               f"| {own - none:.2f} |")
     return 0
