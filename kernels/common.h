@@ -524,8 +524,8 @@ inline vuint oct_encode(vec3 n) {
 #define LOAD_U_IF(mask, buf, p, i, safe, x, y) GATHER_U(p, v_select(mask, i, safe))
 #endif
 
-/* SAMPLE_CHUNK: samples whose texels the sampling loops of ssao.cl and ibao.cl find before they read any,
- * so that on a CPU the chunk's reads overlap in the out-of-order window (docs/PERFORMANCE.md, "Addresses
+/* SAMPLE_CHUNK: samples whose texels the sampling loops of ssao.cl and ibao.cl find before they read any
+ * (gtao.cl's STEP_CHUNK follows it), so that on a CPU the chunk's reads overlap in the out-of-order window (docs/PERFORMANCE.md, "Addresses
  * first").  One lane (GPUs, the traces) takes them one at a time, as before: a GPU hides the latency
  * with other wavefronts, and a chunk's arrays would cost it registers. */
 #if LANES == 1
@@ -535,10 +535,11 @@ inline vuint oct_encode(vec3 n) {
 #endif
 
 /* PRESELECTED(inside): the mask of a LOAD_*_IF whose index is already the safe one wherever `inside`
- * fails (the chunked sampling loops of ssao.cl and ibao.cl select it while they find the texels).  One
- * lane reads only where inside, as the traces record; lane vectors read every lane, so that the
- * load's own select folds away: kept, it made SSAO's chunked loop no faster than the plain one on a
- * Zen 5 CPU, where without it the loop ran 1.4x faster (docs/PERFORMANCE.md, "Addresses first"). */
+ * fails (the chunked sampling loops of ssao.cl, ibao.cl and gtao.cl select it while they find the
+ * texels).  One lane reads only where inside, as the traces record; lane vectors read every lane, so
+ * that the load's own select folds away: kept, it made SSAO's chunked loop no faster than the plain
+ * one on a Zen 5 CPU, where without it the loop ran 1.4x faster (docs/PERFORMANCE.md, "Addresses
+ * first"). */
 #if LANES == 1
 #define PRESELECTED(inside) (inside)
 #else

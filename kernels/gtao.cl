@@ -106,13 +106,9 @@
  * (golden-ratio steps: consecutive slices sample other radii). */
 #define GOLDEN_F 0.61803398874989484820f
 #define INV_NSTEPS (1.0f / (float)NSTEPS)
-/* Steps of a slice whose texels step 3 finds before it reads any (see the slice loop): the whole slice for
- * lane vectors, one step at a time for one lane (SAMPLE_CHUNK, common.h). */
-#if LANES == 1
-#define STEP_CHUNK 1
-#else
-#define STEP_CHUNK NSTEPS
-#endif
+/* Steps of a slice whose texels step 3 finds before it reads any (see the slice loop): the whole slice
+ * where the sampling loops go in chunks (lane vectors), else one step at a time (SAMPLE_CHUNK, common.h). */
+#define STEP_CHUNK (SAMPLE_CHUNK > 1 ? NSTEPS : 1)
 
 /* Sectors of one slice's hemisphere (VBAO): the bits of one uint. */
 #define SECTORS 32

@@ -494,9 +494,8 @@ __kernel TILE_ATTRIBUTES void ibao(__global const surfel *surfels, /* (depth, ar
             vfloat d_q, a_q;
             SURFEL_FIELDS(s_q, d_q, a_q);
 #else
-            const vint q_index = indices[c];
             vfloat d_q, a_q;
-            LOAD_SURFEL_IF(PRESELECTED(inside), BUF_MIP(level), surfels, q_index, l.index, lx, ly, d_q, a_q);
+            LOAD_SURFEL_IF(PRESELECTED(inside), BUF_MIP(level), surfels, indices[c], l.index, lx, ly, d_q, a_q);
             TRACE_FETCH_AT(2 + k, inside, BUF_MIP(level), lx, ly);
 #endif
             const vint use = inside & (d_q > 0.0f);

@@ -78,20 +78,18 @@ __kernel void ssao(__global const float *depth,      /* linear view depth, `pitc
 #endif
 
     vfloat occlusion = 0.0f;
-    /* The samples go in chunks of SAMPLE_CHUNK: steps 2-3 place and project every sample of a chunk before step 4 reads
-     * any, so that a chunk's reads overlap instead of each sample waiting on its own projection
-     * (docs/PERFORMANCE.md, "Addresses first"; IBAO's loop does the same). Each sample's operations are
-     * the same, in the same order: the same bits. */
+    /* The samples go in chunks of SAMPLE_CHUNK (common.h): steps 2-3 place and project every sample of a
+     * chunk before step 4 reads any texel, so that a chunk's reads overlap instead of each sample waiting
+     * on its own projection (docs/PERFORMANCE.md, "Addresses first"; IBAO's loop does the same). Each
+     * sample's operations are the same, in the same order: the same bits. */
     for (int k0 = 0; k0 < NS; k0 += SAMPLE_CHUNK) {
         vfloat sample_depths[SAMPLE_CHUNK];
         vint insides[SAMPLE_CHUNK], indices[SAMPLE_CHUNK];
 #if LANES == 1
         vint columns[SAMPLE_CHUNK], rows[SAMPLE_CHUNK]; /* for the traces */
 #endif
-        for (int c = 0; c < SAMPLE_CHUNK; ++c) {
+        for (int c = 0; c < SAMPLE_CHUNK && k0 + c < NS; ++c) {
             const int k = k0 + c;
-            if (k >= NS)
-                break;
             const float kx = radius * kernel3[3 * k], ky = radius * kernel3[3 * k + 1],
                         kz = radius * kernel3[3 * k + 2];
             const vec3 sample = make_vec3(p.x + (kx * t.x + ky * bt.x + kz * n.x),
@@ -113,10 +111,8 @@ __kernel void ssao(__global const float *depth,      /* linear view depth, `pitc
             rows[c] = sy;
 #endif
         }
-        for (int c = 0; c < SAMPLE_CHUNK; ++c) {
+        for (int c = 0; c < SAMPLE_CHUNK && k0 + c < NS; ++c) {
             const int k = k0 + c;
-            if (k >= NS)
-                break;
             const vfloat sample_depth = sample_depths[c];
             const vint inside = insides[c];
 #if LANES == 1
